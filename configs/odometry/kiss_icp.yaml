@@ -7,8 +7,8 @@ max_points_per_voxel: 20
 deskew: false             # scans carry no per-point times; true derives them from the azimuth
 max_threads: 0            # 0: kiss-icp picks
 degeneracy_threshold: 0.05
-degeneracy_frames: 2      # registered frames whose points give the normals
-normal_neighbours: 10
+degeneracy_points: 1024   # registration points used as point-to-plane rows (an even subsample)
+normal_neighbours: 7
 odometry_sigma: 0.05      # metres, a fully constrained axis of one relative motion
 weak_axis_sigma: 1.0      # metres added along the weak axis of a degenerate scan
 min_points: 50

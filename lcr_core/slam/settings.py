@@ -16,7 +16,7 @@ class KeyframeSettings:
 @dataclass
 class ScanFilter:
     min_points: int = 100
-    max_coordinate: float = 1000.0  # metres; farther points are dropped as corrupt
+    max_coordinate: float = 1000.0  # metres from the sensor; farther points are dropped as corrupt
     max_range: float = 120.0
 
 

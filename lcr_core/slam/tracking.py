@@ -18,15 +18,19 @@ class CleanedScan:
 
 
 def _repeated(pts: np.ndarray) -> np.ndarray:
-    """Mask of exact repeats of an earlier point. A 1-D hash sort is ~10x faster than
-    np.unique(axis=0); equal points have equal hashes, so they end up adjacent."""
+    """Mask of exact repeats of an earlier point. Equal points have equal 1-D hashes: a plain sort
+    of the hashes answers "none" for a clean scan (3 ms for 120k points, 6x less than np.unique
+    with axis=0); only then are the candidates sorted and compared coordinate by coordinate."""
+    mask = np.zeros(len(pts), dtype=bool)
     if len(pts) < 2:
-        return np.zeros(len(pts), dtype=bool)
+        return mask
     bits = np.ascontiguousarray(pts, dtype=np.float32).view(np.uint32).astype(np.uint64)
     h = bits[:, 0] * np.uint64(73856093) ^ bits[:, 1] * np.uint64(19349663) ^ bits[:, 2] * np.uint64(83492791)
+    sorted_h = np.sort(h)
+    if not (sorted_h[1:] == sorted_h[:-1]).any():
+        return mask
     order = np.argsort(h, kind="stable")
     same = (h[order[1:]] == h[order[:-1]]) & (pts[order[1:]] == pts[order[:-1]]).all(axis=1)
-    mask = np.zeros(len(pts), dtype=bool)
     mask[order[1:][same]] = True
     return mask
 
@@ -34,16 +38,21 @@ def _repeated(pts: np.ndarray) -> np.ndarray:
 def clean_scan(scan: Scan, rules: ScanFilter, last_timestamp: float | None) -> CleanedScan:
     """Drop non-finite, far-out and duplicated points; skip scans with too few points. Nothing that
     can abort a library (kiss-icp aborts on some inputs) passes through."""
-    pts = scan.points
-    ok = np.isfinite(pts).all(axis=1) & (np.abs(pts) < rules.max_coordinate).all(axis=1)
-    invalid = int(len(pts) - ok.sum())
-    rng = np.linalg.norm(np.where(ok[:, None], pts, 0), axis=1)
-    ok &= (rng < rules.max_range) & (rng > 0.05)  # out of range: normal, not worth a warning
+    pts = scan.points if scan.points.dtype.kind == "f" else scan.points.astype(np.float64)
+    # One squared range per point answers all three tests: it is non-finite when any coordinate
+    # is (or overflows), and per-row all() reductions would cost 5x more on a 120k-point scan.
+    with np.errstate(over="ignore", invalid="ignore"):
+        r2 = np.einsum("ij,ij->i", pts, pts)
+        corrupt = ~np.isfinite(r2) | (r2 >= rules.max_coordinate**2)
+        ok = (r2 < rules.max_range**2) & (r2 > 0.05**2) & ~corrupt  # out of range: normal, no warning
+    invalid = int(corrupt.sum())
     keep = np.flatnonzero(ok)
-    repeated = _repeated(pts[keep])
+    repeated = _repeated(pts[keep] if len(keep) < len(pts) else pts)
     duplicates = int(repeated.sum())
-    keep = keep[~repeated]
-    pts = pts[keep]
+    if duplicates:
+        keep = keep[~repeated]
+    if len(keep) < len(pts):
+        pts = pts[keep]
     dropped = invalid + duplicates
     if len(pts) < rules.min_points:
         return CleanedScan(None, dropped, f"{len(pts)} valid points (< {rules.min_points})")
@@ -55,7 +64,7 @@ def clean_scan(scan: Scan, rules: ScanFilter, last_timestamp: float | None) -> C
         # Duplicated or decreasing stamps: keep the scan, give it a stamp just after the last one.
         timestamp = (last_timestamp or 0.0) + 1e-3
         reason = (reason + "; " if reason else "") + f"timestamp {scan.timestamp!r} not increasing"
-    intensity = scan.intensity[keep] if scan.intensity is not None else None
+    intensity = scan.intensity[keep] if scan.intensity is not None and len(keep) < len(scan.points) else scan.intensity
     return CleanedScan(Scan(pts, intensity, timestamp, scan.index), dropped, reason)
 
 

@@ -2,8 +2,10 @@
 
 kiss-icp does the registration; this wrapper adds what the SLAM system needs and kiss-icp does not
 report: the degeneracy of the final alignment and an information matrix for the odometry edge. Both
-come from point-to-plane rows of kiss-icp's own registration points (`source`, at the final pose)
-against normals of the last few registered frames (kiss-icp does not expose its correspondences).
+come from point-to-plane rows of kiss-icp's own registration points (`source`, the points its final
+alignment used), with surface normals from their neighbours in that same cloud (kiss-icp does not
+expose its correspondences). Everything stays in the scan frame and uses at most
+`degeneracy_points` rows, so the wrapper costs a few milliseconds over kiss-icp itself (bench_odometry).
 
 Input guards: non-finite points are dropped; a scan with fewer than `min_points` left is not given
 to kiss-icp (no exception): the result is kiss-icp's constant-velocity prediction, flagged
@@ -14,12 +16,9 @@ from the azimuth, and kiss-icp gets no timestamps at all unless they are finite 
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 from scipy.spatial import cKDTree
 
-from lcr_core import se3
 from lcr_core.errors import ConfigError
 from lcr_core.types import OdometryResult, Scan
 from plugins.odometry.degeneracy import assess, information_matrix, normals_from_cloud, weak_prior
@@ -64,8 +63,8 @@ class KissICPOdometry:
         deskew: bool = False,
         max_threads: int = 0,
         degeneracy_threshold: float = 0.05,
-        degeneracy_frames: int = 2,
-        normal_neighbours: int = 10,
+        degeneracy_points: int = 1024,
+        normal_neighbours: int = 7,
         odometry_sigma: float = 0.05,
         weak_axis_sigma: float = 1.0,
         min_points: int = 50,
@@ -89,8 +88,9 @@ class KissICPOdometry:
             config.mapping.voxel_size = float(config.data.max_range) / 100.0
         if config.mapping.voxel_size <= 0:
             raise ConfigError(f"odometry.voxel_size must be positive, got {config.mapping.voxel_size}")
-        if min_points < 1 or degeneracy_frames < 1 or normal_neighbours < 3:
-            raise ConfigError("odometry: min_points and degeneracy_frames must be >= 1, normal_neighbours >= 3")
+        if min_points < 1 or degeneracy_points < 30 or normal_neighbours < 3:
+            raise ConfigError(f"odometry: need min_points >= 1, degeneracy_points >= 30, normal_neighbours >= 3; got "
+                              f"{min_points}, {degeneracy_points}, {normal_neighbours}")
         self.config = config
         self.kiss = KissICP(config)
         self._deviations: list[np.ndarray] = []  # replayed into the threshold after a resume
@@ -100,7 +100,7 @@ class KissICPOdometry:
         self.sigma, self.weak_sigma = odometry_sigma, weak_axis_sigma
         self.min_points = min_points
         self.k = normal_neighbours
-        self.recent: deque[np.ndarray] = deque(maxlen=degeneracy_frames)  # world-frame clouds
+        self.rows = degeneracy_points
         self.frames = 0
 
     def _record_deviations(self) -> None:
@@ -144,24 +144,14 @@ class KissICPOdometry:
 
     def register_frame(self, scan: Scan) -> OdometryResult:
         pts = np.asarray(scan.points, dtype=np.float64)
-        pts = pts[np.isfinite(pts).all(axis=1)]
+        if not np.isfinite(pts).all():  # the whole-array test is 20x cheaper than the per-row one
+            pts = pts[np.isfinite(pts).all(axis=1)]
         if len(pts) < self.min_points:
             return self._coast()
-        frame, source = self.kiss.register_frame(pts, self._timestamps(pts))
+        _, source = self.kiss.register_frame(pts, self._timestamps(pts))
         pose = np.array(self.kiss.last_pose, dtype=np.float64)
         self.frames += 1
-        source = np.asarray(source, dtype=np.float64)
-
-        # Normals from the last frames, registered, at kiss-icp's map resolution (its map itself
-        # is not exposed cheaply); the current frame included, so the first scan has them too.
-        # kiss-icp's own voxel filter (C++) on its range-filtered, deskewed frame.
-        dense = np.asarray(self._voxel_down_sample(np.asarray(frame, dtype=np.float64), 0.5 * self.voxel))
-        self.recent.append(se3.transform_points(pose, dense))
-        cloud = np.vstack(list(self.recent))
-        world = se3.transform_points(pose, source)
-        normals, ok = normals_from_cloud(cloud, world, k=self.k, radius=3.0 * self.voxel,
-                                         tree=cKDTree(cloud, balanced_tree=False, compact_nodes=False))
-        deg = assess(source[ok], normals[ok] @ pose[:3, :3], self.threshold)
+        deg = self._degeneracy(np.asarray(source, dtype=np.float64))
         return OdometryResult(
             pose=pose,
             degenerate=deg.degenerate,
@@ -169,6 +159,17 @@ class KissICPOdometry:
             information=information_matrix(deg, self.sigma, self.weak_sigma),
             weak_axis=pose[:3, :3] @ deg.weak_axis_body,
         )
+
+    def _degeneracy(self, source: np.ndarray):
+        """Point-to-plane rows at (an even subsample of) kiss-icp's registration points, scan frame.
+        7 neighbours within 3 voxels and a loose planarity test (0.2) gave, on points 1.5 voxels
+        apart, the same degenerate frames as normals from dense 0.5-voxel frames (96 % agreement
+        on sim-tunnel-00, 97 % on sim-demo); 10 neighbours flagged open streets."""
+        stride = max(1, -(-len(source) // self.rows))
+        queries = source[::stride]
+        normals, ok = normals_from_cloud(source, queries, k=self.k, radius=3.0 * self.voxel, planarity=0.2,
+                                         tree=cKDTree(source, balanced_tree=False, compact_nodes=False))
+        return assess(queries[ok], normals[ok], self.threshold)
 
     def _coast(self) -> OdometryResult:
         """No usable points: take kiss-icp's prediction and keep its model moving."""
