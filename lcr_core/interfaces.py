@@ -11,7 +11,13 @@ from lcr_core.types import OdometryResult, RegistrationResult, RetrievalHit, Sca
 
 @runtime_checkable
 class Odometry(Protocol):
-    """Scan-to-map tracking: one call per scan, in order."""
+    """Scan-to-map tracking: one call per scan, in order.
+
+    Optional pipelining (A-LOAM runs its feature extraction as a node of its own): an odometry may
+    also define `prepare(scan) -> object`, a pure function of the scan that is safe to call from
+    another thread; the tracking loop then runs it for the next scan while the current one is being
+    registered, and calls `register_frame(scan, prepared=<its result>)`.
+    """
 
     def register_frame(self, scan: Scan) -> OdometryResult: ...
 

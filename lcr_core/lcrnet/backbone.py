@@ -66,7 +66,8 @@ class KPDecoder(nn.Module):
     def forward(self, pyramid: Pyramid, encoder_features: list[Tensor]) -> Tensor:
         x = encoder_features[-1]
         top = len(encoder_features) - 1
+        upsampling = pyramid.upsampling_indices()
         for i, level in enumerate(range(top - 1, -1, -1)):
-            x = torch.cat([x[pyramid.upsampling[level]], encoder_features[level]], 1)
+            x = torch.cat([x.index_select(0, upsampling[level]), encoder_features[level]], 1)
             x = self.blocks[i](x) if level > 0 else self.last(x)
         return x

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -11,7 +14,14 @@ Tensor = torch.Tensor
 
 class NetVLAD(nn.Module):
     """Soft-assign features to K clusters, sum residuals, normalise per cluster and overall, then
-    project to `out_dim` and gate: y = sigmoid(W y + b) * y (context gating), L2-normalised."""
+    project to `out_dim` and gate: y = sigmoid(W y + b) * y (context gating), L2-normalised.
+
+    The constructor's random clusters are not usable as they stand: unit features through a
+    default-initialised `assign` give logits of std ~0.05, a uniform soft assignment, and every
+    cloud's VLAD is then (mean feature - centroid_k) for all k: descriptors of all places are
+    nearly identical (cos > 0.99), which a squared-distance triplet cannot pull apart (its
+    gradient is proportional to the descriptor differences). `init_from_features` places the
+    clusters on real features first, as NetVLAD does."""
 
     def __init__(self, in_dim: int = 1024, clusters: int = 64, out_dim: int = 256, gating: bool = True):
         super().__init__()
@@ -19,6 +29,10 @@ class NetVLAD(nn.Module):
         self.centroids = nn.Parameter(torch.randn(clusters, in_dim) / in_dim**0.5)
         self.proj = nn.Linear(clusters * in_dim, out_dim)
         self.gate = nn.Linear(out_dim, out_dim) if gating else None
+
+    def soft_assignment(self, feats: Tensor) -> Tensor:
+        """(N, D) features -> (N, K) soft assignment of each (L2-normalised) feature to the clusters."""
+        return torch.softmax(self.assign(F.normalize(feats, dim=1)), dim=1)
 
     def forward(self, feats: Tensor, lengths: Tensor | None = None) -> Tensor:
         """(N, D) features of stacked clouds -> (B, out_dim) unit descriptors (B = len(lengths))."""
@@ -33,3 +47,46 @@ class NetVLAD(nn.Module):
         if self.gate is not None:
             y = y * torch.sigmoid(self.gate(y))
         return F.normalize(y, dim=1)
+
+    @torch.no_grad()
+    def init_from_features(self, feats: Tensor | list[Tensor], sharpness: float = 100.0, max_points: int = 20000,
+                           seed: int = 0) -> dict[str, float]:
+        """Data-driven start (NetVLAD's): k-means centroids of the normalised features, and the
+        assignment tied to them, a_k(x) = softmax_k(-alpha |x - c_k|^2), with alpha such that a
+        feature's nearest centroid gets on average `sharpness` times the weight of its second
+        nearest. The projection bias is zeroed: a shared offset only makes all descriptors alike.
+        Returns {'alpha', 'entropy' (mean assignment entropy / log K, 1 = uniform)}."""
+        from scipy.cluster.vq import kmeans2
+
+        x = torch.cat(list(feats)) if isinstance(feats, (list, tuple)) else feats
+        x = F.normalize(x.detach().float().cpu(), dim=1)
+        k = self.centroids.shape[0]
+        if len(x) < k:
+            raise ValueError(f"NetVLAD.init_from_features: {len(x)} features for {k} clusters")
+        rng = np.random.default_rng(seed)
+        sample = x[rng.choice(len(x), min(len(x), max_points), replace=False)]
+        centroids, _ = kmeans2(sample.double().numpy(), k, iter=20, minit="++", seed=seed)
+        c = torch.as_tensor(centroids, dtype=torch.float32)
+        d2 = torch.cdist(sample, c).pow(2)
+        nearest = d2.topk(2, dim=1, largest=False).values
+        gap = float((nearest[:, 1] - nearest[:, 0]).mean())
+        alpha = math.log(sharpness) / max(gap, 1e-6)
+        dev = self.centroids.device
+        self.centroids.copy_(c.to(dev))
+        self.assign.weight.copy_((2.0 * alpha * c).to(dev))
+        self.assign.bias.copy_((-alpha * (c * c).sum(1)).to(dev))
+        self.proj.bias.zero_()
+        soft = self.soft_assignment(sample.to(dev))
+        entropy = float(-(soft * soft.clamp_min(1e-12).log()).sum(1).mean()) / math.log(k)
+        return {"alpha": alpha, "entropy": entropy}
+
+
+def assignment_entropy(head: NetVLAD, feats: Tensor) -> float:
+    """Mean entropy of the soft assignment of `feats`, divided by log K: 1 is uniform (no cluster
+    structure), 0 one-hot."""
+    with torch.no_grad():
+        soft = head.soft_assignment(feats)
+        return float(-(soft * soft.clamp_min(1e-12).log()).sum(1).mean()) / math.log(soft.shape[1])
+
+
+__all__ = ["NetVLAD", "assignment_entropy"]

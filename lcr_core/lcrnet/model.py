@@ -164,10 +164,13 @@ class LCRNet(nn.Module):
 
     # ---- data ---------------------------------------------------------------------------------
     def pyramid(self, points: np.ndarray | Tensor) -> Pyramid:
-        """The pyramid of one cloud with this model's voxel size and neighbour limits (data-loader work)."""
+        """The pyramid of one cloud with this model's voxel size and neighbour limits (data-loader work).
+
+        The decoder's upsampling indices are left to the decoder: retrieval mode never needs them."""
         cfg = self.config
         pts = points.detach().cpu().numpy() if isinstance(points, Tensor) else np.asarray(points)
-        pyr = build_pyramid([pts], cfg.voxel_size, cfg.num_levels, cfg.radius_factor, cfg.neighbor_limits)
+        pyr = build_pyramid([pts], cfg.voxel_size, cfg.num_levels, cfg.radius_factor, cfg.neighbor_limits,
+                            upsampling=False)
         return pyr.to(self._device())
 
     def _device(self) -> torch.device:

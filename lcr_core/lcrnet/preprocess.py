@@ -3,7 +3,8 @@
 Level 0 is the input voxelised at `voxel_size`; level l+1 is grid-subsampled at twice level l's
 voxel. Per level: neighbours within `radii[l]` (level l -> level l), subsampling neighbours
 (level l+1 queries -> level l supports, radius `radii[l]`) and nearest-upsampling indices
-(level l queries -> level l+1).
+(level l queries -> level l+1). Only the decoder reads the upsampling indices, so a pyramid may be
+built without them (retrieval mode) and computes them on first use (`upsampling_indices`).
 """
 
 from __future__ import annotations
@@ -25,15 +26,21 @@ class Pyramid:
     lengths: list[Tensor]  # per level (B,)
     neighbors: list[Tensor]  # per level (N_l, limit_l), shadow index N_l
     subsampling: list[Tensor]  # per level but the last: (N_{l+1}, limit_l), shadow N_l
-    upsampling: list[Tensor]  # per level but the last: (N_l,) index into level l+1
+    upsampling: list[Tensor] | None  # per level but the last: (N_l,) index into level l+1; None: not yet
     features: Tensor = field(default=None)  # (N_0, 1) input features
 
     @property
     def num_levels(self) -> int:
         return len(self.points)
 
+    def upsampling_indices(self) -> list[Tensor]:
+        """The nearest-upsampling indices, computed (once) if the pyramid was built without them."""
+        if self.upsampling is None:
+            self.upsampling = _upsampling(self.points, self.lengths)
+        return self.upsampling
+
     def to(self, device: torch.device | str) -> Pyramid:
-        mv = lambda xs: [x.to(device) for x in xs]  # noqa: E731
+        mv = lambda xs: None if xs is None else [x.to(device) for x in xs]  # noqa: E731
         return Pyramid(mv(self.points), mv(self.lengths), mv(self.neighbors), mv(self.subsampling),
                        mv(self.upsampling), self.features.to(device))
 
@@ -57,9 +64,17 @@ def voxelize(clouds: list, voxel_size: float) -> tuple[Tensor, Tensor]:
     return ops.grid_subsample(points, lengths, voxel_size)
 
 
+def _upsampling(points: list[Tensor], lengths: list[Tensor]) -> list[Tensor]:
+    return [ops.nearest_upsample_indices(points[i], points[i + 1], lengths[i], lengths[i + 1])
+            for i in range(len(points) - 1)]
+
+
 def build_pyramid(clouds: list, voxel_size: float = 0.3, num_levels: int = 4,
-                  radius_factor: float = 4.25, neighbor_limits: list[int] | None = None) -> Pyramid:
-    """Pyramid of a batch of clouds ((N, 3) arrays or Scans), stacked with lengths."""
+                  radius_factor: float = 4.25, neighbor_limits: list[int] | None = None,
+                  upsampling: bool = True) -> Pyramid:
+    """Pyramid of a batch of clouds ((N, 3) arrays or Scans), stacked with lengths.
+
+    upsampling=False leaves the decoder's upsampling indices to `Pyramid.upsampling_indices`."""
     limits = list(neighbor_limits) if neighbor_limits is not None else [64] * num_levels
     if len(limits) != num_levels:
         raise DataError(f"neighbor_limits has {len(limits)} entries for {num_levels} levels")
@@ -71,16 +86,16 @@ def build_pyramid(clouds: list, voxel_size: float = 0.3, num_levels: int = 4,
             pts, lens = ops.grid_subsample(pts, lens, voxels[level])
         points.append(pts)
         lengths.append(lens)
-    neighbors, subsampling, upsampling = [], [], []
+    neighbors, subsampling = [], []
     for level in range(num_levels):
-        radius = voxels[level] * radius_factor
+        # Both neighbourhoods of a level search its points with one radius and limit: one KD-tree.
         p, n = points[level], lengths[level]
-        neighbors.append(ops.radius_neighbors(p, p, n, n, radius, limits[level]))
-        if level < num_levels - 1:
-            q, m = points[level + 1], lengths[level + 1]
-            subsampling.append(ops.radius_neighbors(q, p, m, n, radius, limits[level]))
-            upsampling.append(ops.nearest_upsample_indices(p, q, n, m))
-    return Pyramid(points, lengths, neighbors, subsampling, upsampling, torch.ones(len(points[0]), 1))
+        sets = [(p, n)] + ([(points[level + 1], lengths[level + 1])] if level < num_levels - 1 else [])
+        found = ops.radius_neighbors_many(sets, p, n, voxels[level] * radius_factor, limits[level])
+        neighbors.append(found[0])
+        subsampling.extend(found[1:])
+    up = _upsampling(points, lengths) if upsampling else None
+    return Pyramid(points, lengths, neighbors, subsampling, up, torch.ones(len(points[0]), 1))
 
 
 def calibrate_neighbor_limits(clouds: list, voxel_size: float = 0.3, num_levels: int = 4,

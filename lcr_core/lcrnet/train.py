@@ -70,6 +70,10 @@ class RetrievalSettings:
     positives: int = 6
     negatives: int = 6
     max_cached: int | None = None  # scans whose features are cached (None: every training scan)
+    # linear_probe, new runs only: NetVLAD clusters by k-means on the cached features before the
+    # first step (a randomly initialised head gives every place almost the same descriptor)
+    init_clusters: bool = True
+    init_sharpness: float = 100.0  # nearest / second-nearest cluster weight at init
 
 
 @dataclass
@@ -213,7 +217,10 @@ class ProbeStep(nn.Module):
         d_p = head(batch["pos_feats"], batch["pos_lengths"]).view(B, -1, d_a.shape[-1])
         d_n = head(batch["neg_feats"], batch["neg_lengths"]).view(B, -1, d_a.shape[-1])
         loss = self.loss_cfg.triplet_weight * triplet_loss(d_a, d_p, d_n, margin=self.loss_cfg.triplet_margin)
-        return {"triplet": loss, "total": loss}
+        with torch.no_grad():  # logged: a collapsed head shows as both distances near 0
+            pos_d = ((d_p - d_a[:, None]) ** 2).sum(-1).amax(1).mean()
+            neg_d = ((d_n - d_a[:, None]) ** 2).sum(-1).amin(1).mean()
+        return {"triplet": loss, "total": loss, "pos_dist": pos_d, "neg_dist": neg_d}
 
 
 # ---- items (built in the data loader: augmentation and pyramids) ----------------------------------
@@ -635,6 +642,19 @@ class Trainer:
         if self.dist.main:
             _torch_save(path, {"ids": torch.as_tensor(ids), "features": feats})
 
+    def _init_clusters(self) -> None:
+        from lcr_core.lcrnet.global_head import assignment_entropy
+
+        head = self.model.global_head
+        sample = torch.cat([f.float() for f in self.features[::max(1, len(self.features) // 200)]]).to(self.dist.device)
+        before = assignment_entropy(head, sample)
+        info = head.init_from_features(sample, sharpness=self.s.retrieval.init_sharpness, seed=self.s.seed)
+        if self.dist.world > 1:  # k-means is seeded, but keep the ranks bit-identical
+            for p in head.parameters():
+                torch.distributed.broadcast(p.data, 0)
+        self.log(f"train: NetVLAD clusters from k-means on {len(sample)} cached features: assignment entropy "
+                 f"{before:.3f} -> {info['entropy']:.3f} (1 = uniform), alpha {info['alpha']:.1f}")
+
     def _probe_batch(self, batch: dict) -> dict:
         lookup = {int(g): k for k, g in enumerate(self.cached_ids)}
         dev = self.dist.device
@@ -719,6 +739,8 @@ class Trainer:
                               "another output_dir")
         if s.strategy == "linear_probe":
             self._cache_features()
+            if s.retrieval.init_clusters and st.step == 0 and st.epoch == 0:
+                self._init_clusters()
         started = time.perf_counter()
         seconds0 = st.seconds
         for epoch in range(st.epoch, s.epochs):

@@ -42,16 +42,24 @@ class KPConv(nn.Module):
     def influence(self, q_points: Tensor, s_points: Tensor, neighbors: Tensor) -> Tensor:
         """(M, H, K) linear influence of every neighbour on every kernel point. Convolutions with the
         same neighbourhood, radius and sigma share it (the kernel layout is fixed), so callers may
-        compute it once and pass it to each."""
+        compute it once and pass it to each.
+
+        Without autograd the result is a transposed view of an (M, K, H) contiguous tensor: the
+        layout the per-point (K, H) @ (H, C) products of `forward` run fastest on."""
         rel = gather_padded(s_points, neighbors, _FAR) - q_points[:, None, :]  # (M, H, 3)
         kp = self.kernel_points
         # |rel - kp|^2 expanded, so no (M, H, K, 3) tensor is materialised.
         if torch.is_grad_enabled() and (rel.requires_grad or kp.requires_grad):
             d2 = (rel * rel).sum(-1, keepdim=True) - 2.0 * rel @ kp.T + (kp * kp).sum(-1)
             return torch.clamp(1.0 - torch.sqrt(torch.clamp(d2, min=1e-12)) / self.sigma, min=0.0)
-        # Without autograd the same arithmetic in place: half the memory traffic.
-        d2 = torch.matmul(rel, kp.T).mul_(-2.0).add_((rel * rel).sum(-1, keepdim=True)).add_((kp * kp).sum(-1))
-        return d2.clamp_(min=1e-12).sqrt_().mul_(-1.0 / self.sigma).add_(1.0).clamp_(min=0.0)
+        # Without autograd the same arithmetic in place, |kp|^2 added inside the product, and the
+        # transposition folded into the last pass.
+        m, h = neighbors.shape
+        d2 = torch.addmm((kp * kp).sum(-1), rel.view(m * h, 3), kp.T, alpha=-2.0).view(m, h, len(kp))
+        d2.add_((rel * rel).sum(-1, keepdim=True)).clamp_(min=1e-12).sqrt_()
+        out = torch.empty((m, len(kp), h), dtype=d2.dtype, device=d2.device)
+        torch.mul(d2.transpose(1, 2), -1.0 / self.sigma, out=out).add_(1.0).clamp_(min=0.0)
+        return out.transpose(1, 2)
 
     def forward(self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbors: Tensor,
                 influence: Tensor | None = None) -> Tensor:

@@ -47,11 +47,13 @@ def grid_subsample(points: Tensor, lengths: Tensor, voxel_size: float) -> tuple[
     return sums / counts[:, None], new_lengths
 
 
-def _radius_neighbors_kdtree(q: np.ndarray, s: np.ndarray, radius: float, limit: int) -> np.ndarray:
+def _radius_neighbors_kdtree(q: np.ndarray, s: np.ndarray, radius: float, limit: int,
+                             tree: cKDTree | None = None) -> np.ndarray:
     """(len(q), limit) indices into s, nearest first, len(s) where fewer than `limit` are in range."""
     if len(s) == 0 or len(q) == 0:
         return np.full((len(q), limit), len(s), dtype=np.int64)
-    _, idx = cKDTree(s).query(q, k=limit, distance_upper_bound=radius, workers=-1)
+    tree = cKDTree(s) if tree is None else tree
+    _, idx = tree.query(q, k=limit, distance_upper_bound=radius, workers=-1)
     return idx.reshape(len(q), limit).astype(np.int64)
 
 
@@ -73,21 +75,32 @@ def radius_neighbors(queries: Tensor, supports: Tensor, q_lengths: Tensor, s_len
     """Up to `limit` supports within `radius` of each query, of the same cloud, nearest first.
 
     Returns (M, limit) long indices into the stacked supports, padded with len(supports)."""
+    return radius_neighbors_many([(queries, q_lengths)], supports, s_lengths, radius, limit)[0]
+
+
+def radius_neighbors_many(query_sets: list[tuple[Tensor, Tensor]], supports: Tensor, s_lengths: Tensor,
+                          radius: float, limit: int) -> list[Tensor]:
+    """`radius_neighbors` of several (queries, q_lengths) sets against the same supports: on the CPU
+    one KD-tree per cloud and one query call for all sets (the pyramid asks a level's supports twice)."""
     n_total = len(supports)
-    q_off, s_off = _offsets(q_lengths), _offsets(s_lengths)
-    parts = []
-    for b in range(len(q_lengths)):
-        q = queries[q_off[b]:q_off[b + 1]]
-        s = supports[s_off[b]:s_off[b + 1]]
-        if queries.device.type == "cpu":
-            idx = torch.from_numpy(_radius_neighbors_kdtree(q.detach().numpy(), s.detach().numpy(), radius, limit))
+    s_off = _offsets(s_lengths)
+    q_offs = [_offsets(q_len) for _, q_len in query_sets]
+    device = supports.device
+    parts: list[list[Tensor]] = [[] for _ in query_sets]
+    for b in range(len(s_lengths)):
+        s = supports[s_off[b]:s_off[b + 1]].detach()
+        qs = [q[off[b]:off[b + 1]].detach() for (q, _), off in zip(query_sets, q_offs)]
+        if device.type == "cpu":
+            tree = cKDTree(s.numpy()) if len(s) else None
+            q_all = torch.cat(qs, 0).numpy()
+            idx_all = torch.from_numpy(_radius_neighbors_kdtree(q_all, s.numpy(), radius, limit, tree))
+            idxs = torch.split(idx_all, [len(q) for q in qs])
         else:
-            idx = _radius_neighbors_torch(q.detach(), s.detach(), radius, limit)
-        valid = idx < len(s)
-        parts.append(torch.where(valid, idx + s_off[b], torch.full_like(idx, n_total)))
-    if not parts:
-        return torch.zeros((0, limit), dtype=torch.long, device=queries.device)
-    return torch.cat(parts, 0).to(queries.device)
+            idxs = [_radius_neighbors_torch(q, s, radius, limit) for q in qs]
+        for out, idx in zip(parts, idxs):
+            out.append(torch.where(idx < len(s), idx + s_off[b], torch.full_like(idx, n_total)))
+    return [torch.cat(p, 0).to(device) if p else torch.zeros((0, limit), dtype=torch.long, device=device)
+            for p in parts]
 
 
 def neighbor_counts(queries: Tensor, supports: Tensor, q_lengths: Tensor, s_lengths: Tensor,
@@ -107,10 +120,20 @@ def nearest_upsample_indices(queries: Tensor, supports: Tensor, q_lengths: Tenso
     return radius_neighbors(queries, supports, q_lengths, s_lengths, float("inf"), 1)[:, 0]
 
 
+def pad_rows(features: Tensor, fill: float = 0.0) -> Tensor:
+    """features with one extra row of `fill` at index len(features): the shadow row of a gather."""
+    return torch.cat([features, features.new_full((1, *features.shape[1:]), fill)], 0)
+
+
+def gather_rows(padded: Tensor, indices: Tensor) -> Tensor:
+    """padded[indices] for a (rows, ...) table already padded with its shadow row."""
+    # index_select on the flat indices is ~3x faster on the CPU than advanced indexing with a 2-D index
+    return padded.index_select(0, indices.reshape(-1)).view(*indices.shape, *padded.shape[1:])
+
+
 def gather_padded(features: Tensor, indices: Tensor, fill: float = 0.0) -> Tensor:
     """features[indices] where index len(features) (the shadow) yields `fill`."""
-    pad = features.new_full((1, *features.shape[1:]), fill)
-    return torch.cat([features, pad], 0)[indices]
+    return gather_rows(pad_rows(features, fill), indices)
 
 
 def max_pool(features: Tensor, neighbors: Tensor) -> Tensor:

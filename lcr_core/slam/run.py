@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pickle
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -91,6 +92,27 @@ def load_checkpoint(path: Path, cfg: DictConfig) -> tuple[SlamSystem, int, float
     return state["system"], int(state["next_index"]), float(state["elapsed"])
 
 
+def _prefetched(system: SlamSystem, dataset, first: int, n: int):
+    """(i, scan, prepared) for i in [first, n): scan i + 1 is read and prepared on a second thread
+    while scan i is tracked (A-LOAM's feature extraction is a node of its own). numpy, scipy and
+    Open3D release the GIL in their loops, so on two cores this hides most of the preparation."""
+    def load(i: int):
+        scan = dataset[i]
+        return scan, system.prepare(scan)
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="lcr-prefetch") as pool:
+        ahead = pool.submit(load, first) if first < n else None
+        for i in range(first, n):
+            scan, prepared = ahead.result()
+            ahead = pool.submit(load, i + 1) if i + 1 < n else None
+            try:
+                yield i, scan, prepared
+            except GeneratorExit:
+                if ahead is not None:
+                    ahead.cancel()
+                raise
+
+
 def run(cfg: DictConfig, registry: Registry | None = None) -> dict:
     registry = registry or load_registry()
     config_mod.validate(cfg, registry)
@@ -114,8 +136,8 @@ def run(cfg: DictConfig, registry: Registry | None = None) -> dict:
     try:
         with _progress(settings.progress, n) as progress:
             task = progress.add_task("slam", total=n, completed=first, info="")
-            for i in range(first, n):
-                system.track(dataset[i])
+            for i, scan, prepared in _prefetched(system, dataset, first, n):
+                system.track(scan, prepared)
                 if settings.checkpoint_every > 0 and (i + 1) % settings.checkpoint_every == 0 and i + 1 < n:
                     save_checkpoint(checkpoint, cfg, system, i + 1, time.perf_counter() - start)
                 if i % 10 == 0 or i == n - 1:

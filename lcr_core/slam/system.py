@@ -27,7 +27,14 @@ from lcr_core.slam.settings import (
     SystemSettings,
     TrackingSettings,
 )
-from lcr_core.slam.tracking import KeyframeSelector, clean_scan, odometry_information
+from lcr_core.slam.tracking import (
+    CleanedScan,
+    KeyframeSelector,
+    clean_points,
+    clean_scan,
+    fix_timestamp,
+    odometry_information,
+)
 from lcr_core.types import Keyframe, Scan
 
 
@@ -49,7 +56,19 @@ class ScanRecord:
 class Stats:
     skipped_scans: int = 0
     cleaned_scans: int = 0
-    seconds: dict = field(default_factory=lambda: {"tracking": 0.0, "relocalization": 0.0, "loop_closing": 0.0})
+    # preparation: cleaning + the odometry's prepare (run ahead of tracking, on another thread, by run.py)
+    seconds: dict = field(default_factory=lambda: {"preparation": 0.0, "tracking": 0.0, "relocalization": 0.0,
+                                                   "loop_closing": 0.0})
+
+
+@dataclass
+class Prepared:
+    """A scan made ready for tracking without any tracking state (SlamSystem.prepare)."""
+
+    index: int
+    cleaned: CleanedScan
+    odometry: object | None  # the odometry's prepare(scan), when it has one
+    seconds: float
 
 
 class _Worker:
@@ -145,11 +164,24 @@ class SlamSystem:
                 raise WorkerError(f"{name} thread failed: {worker.error!r}") from worker.error
 
     # ---- tracking -----------------------------------------------------------------------------
-    def track(self, scan: Scan) -> ScanRecord:
+    def prepare(self, scan: Scan) -> Prepared:
+        """What tracking needs of a scan that depends on nothing but the scan: its cleaned points and
+        the odometry's `prepare` (feature extraction). Thread-safe: run.py runs it one scan ahead."""
+        start = time.perf_counter()
+        cleaned = clean_points(scan, self.tracking_settings.scan_filter)
+        ready = None
+        if cleaned.scan is not None and hasattr(self.odometry, "prepare"):
+            ready = self.odometry.prepare(cleaned.scan)
+        return Prepared(scan.index, cleaned, ready, time.perf_counter() - start)
+
+    def track(self, scan: Scan, prepared: Prepared | None = None) -> ScanRecord:
         """Odometry for one scan; a keyframe goes to relocalization (if degenerated) and loop closing."""
         self.check_workers()
+        if prepared is None or prepared.index != scan.index:
+            prepared = self.prepare(scan)
         start = time.perf_counter()
-        cleaned = clean_scan(scan, self.tracking_settings.scan_filter, self._last_timestamp)
+        self.stats.seconds["preparation"] = self.stats.seconds.get("preparation", 0.0) + prepared.seconds
+        cleaned = fix_timestamp(prepared.cleaned, self._last_timestamp)
         if cleaned.scan is None:
             self.stats.skipped_scans += 1
             warnings.warn(f"scan {scan.index}: skipped ({cleaned.reason})", stacklevel=2)
@@ -163,7 +195,8 @@ class SlamSystem:
         scan = cleaned.scan
         self._last_timestamp = scan.timestamp
         self._stamps[scan.index] = scan.timestamp
-        odom = self.odometry.register_frame(scan)                                   # 1. odometry
+        odom = (self.odometry.register_frame(scan, prepared=prepared.odometry)      # 1. odometry
+                if prepared.odometry is not None else self.odometry.register_frame(scan))
         pose = np.asarray(odom.pose, dtype=float)
         is_kf = self.select_keyframe(pose, odom.degenerate, scan.timestamp)         # 2. keyframe rules
         kf_id = self.scans[-1].keyframe if self.scans else -1

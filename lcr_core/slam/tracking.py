@@ -35,9 +35,10 @@ def _repeated(pts: np.ndarray) -> np.ndarray:
     return mask
 
 
-def clean_scan(scan: Scan, rules: ScanFilter, last_timestamp: float | None) -> CleanedScan:
+def clean_points(scan: Scan, rules: ScanFilter) -> CleanedScan:
     """Drop non-finite, far-out and duplicated points; skip scans with too few points. Nothing that
-    can abort a library (kiss-icp aborts on some inputs) passes through."""
+    can abort a library (kiss-icp aborts on some inputs) passes through. A pure function of the
+    scan: the tracking loop runs it ahead, on another thread."""
     pts = scan.points if scan.points.dtype.kind == "f" else scan.points.astype(np.float64)
     # One squared range per point answers all three tests: it is non-finite when any coordinate
     # is (or overflows), and per-row all() reductions would cost 5x more on a 120k-point scan.
@@ -52,20 +53,33 @@ def clean_scan(scan: Scan, rules: ScanFilter, last_timestamp: float | None) -> C
     if duplicates:
         keep = keep[~repeated]
     if len(keep) < len(pts):
-        pts = pts[keep]
+        pts = np.take(pts, keep, axis=0)
     dropped = invalid + duplicates
     if len(pts) < rules.min_points:
         return CleanedScan(None, dropped, f"{len(pts)} valid points (< {rules.min_points})")
-    timestamp = float(scan.timestamp)
     # A few exact duplicates are normal; many, or any non-finite point, mean a broken driver or file.
     noteworthy = invalid > 0 or duplicates > 0.01 * max(len(keep), 1)
     reason = f"dropped {invalid} non-finite or corrupt and {duplicates} duplicated points" if noteworthy else ""
-    if not np.isfinite(timestamp) or (last_timestamp is not None and timestamp <= last_timestamp):
-        # Duplicated or decreasing stamps: keep the scan, give it a stamp just after the last one.
-        timestamp = (last_timestamp or 0.0) + 1e-3
-        reason = (reason + "; " if reason else "") + f"timestamp {scan.timestamp!r} not increasing"
     intensity = scan.intensity[keep] if scan.intensity is not None and len(keep) < len(scan.points) else scan.intensity
-    return CleanedScan(Scan(pts, intensity, timestamp, scan.index), dropped, reason)
+    return CleanedScan(Scan(pts, intensity, scan.timestamp, scan.index), dropped, reason)
+
+
+def fix_timestamp(cleaned: CleanedScan, last_timestamp: float | None) -> CleanedScan:
+    """Duplicated or decreasing stamps: keep the scan, give it a stamp just after the last one."""
+    if cleaned.scan is None:
+        return cleaned
+    scan, stamp = cleaned.scan, float(cleaned.scan.timestamp)
+    if np.isfinite(stamp) and (last_timestamp is None or stamp > last_timestamp):
+        return cleaned if stamp == scan.timestamp else CleanedScan(Scan(scan.points, scan.intensity, stamp, scan.index),
+                                                                   cleaned.dropped, cleaned.reason)
+    new = (last_timestamp or 0.0) + 1e-3
+    reason = (cleaned.reason + "; " if cleaned.reason else "") + f"timestamp {scan.timestamp!r} not increasing"
+    return CleanedScan(Scan(scan.points, scan.intensity, new, scan.index), cleaned.dropped, reason)
+
+
+def clean_scan(scan: Scan, rules: ScanFilter, last_timestamp: float | None) -> CleanedScan:
+    """clean_points, then fix_timestamp."""
+    return fix_timestamp(clean_points(scan, rules), last_timestamp)
 
 
 class KeyframeSelector:

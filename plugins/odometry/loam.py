@@ -270,8 +270,8 @@ class _LoamBase:
     # -- helpers ----------------------------------------------------------------------------------
     def _finite_points(self, scan: Scan) -> np.ndarray | None:
         pts = np.asarray(scan.points)
-        finite = np.isfinite(pts).all(axis=1)
-        pts = pts if finite.all() else pts[finite]
+        if not np.isfinite(pts).all():  # the whole-array test first: 20x cheaper than per row
+            pts = pts[np.isfinite(pts).all(axis=1)]
         return pts if len(pts) >= self.min_points else None
 
     def _predicted(self) -> np.ndarray:
@@ -323,6 +323,16 @@ class _LoamBase:
     def _features(self, pts: np.ndarray, with_times: bool = False, scan_to_scan: bool = False) -> Features:
         return extract_features(pts, with_times=with_times, with_scan_to_scan=scan_to_scan, **self.feature_args)
 
+    def prepare(self, scan: Scan) -> Features | None:
+        """The scan's features (None: too few finite points). Pure and thread-safe: the tracking loop
+        extracts the next scan's features while this one is registered (A-LOAM's scanRegistration
+        node). register_frame(scan, prepared=...) takes the result."""
+        pts = self._finite_points(scan)
+        return None if pts is None else self._scan_features(pts)
+
+    def _scan_features(self, pts: np.ndarray) -> Features:
+        raise NotImplementedError
+
 
 def _base_kwargs(arguments: dict) -> dict:
     # The subclasses repeat the base signature so the config schema (derived from the constructor)
@@ -369,11 +379,13 @@ class ALoamOdometry(_LoamBase):
         self.scan_iterations = scan_to_scan_iterations
         self.previous: _Target | None = None
 
-    def register_frame(self, scan: Scan) -> OdometryResult:
-        pts = self._finite_points(scan)
-        if pts is None:
+    def _scan_features(self, pts: np.ndarray) -> Features:
+        return self._features(pts, scan_to_scan=True)
+
+    def register_frame(self, scan: Scan, prepared: Features | None = None) -> OdometryResult:
+        feats = prepared if prepared is not None else self.prepare(scan)
+        if feats is None:
             return self._fallback()
-        feats = self._features(pts, scan_to_scan=True)
         if self.pose is None:
             result = self._first(feats)
         else:
@@ -442,11 +454,13 @@ class FLoamOdometry(_LoamBase):
         s = times[:, None]
         return points + s * (np.cross(xi[3:], points) + xi[:3])
 
-    def register_frame(self, scan: Scan) -> OdometryResult:
-        pts = self._finite_points(scan)
-        if pts is None:
+    def _scan_features(self, pts: np.ndarray) -> Features:
+        return self._features(pts, with_times=self.deskew)
+
+    def register_frame(self, scan: Scan, prepared: Features | None = None) -> OdometryResult:
+        feats = prepared if prepared is not None else self.prepare(scan)
+        if feats is None:
             return self._fallback()
-        feats = self._features(pts, with_times=self.deskew)
         if self.pose is None:
             return self._first(feats)
         edges = self._undistort(feats.edges, feats.edge_times, self.velocity)

@@ -69,3 +69,18 @@ def test_degenerate_edges_are_loose_along_the_weak_axis_only():
     assert cov[1, 1] > 50 and cov[0, 0] < 0.01 and cov[2, 2] < 0.01
     normal = odometry_information(settings, np.eye(4), OdometryResult(pose=np.eye(4)), prev)
     assert np.allclose(np.linalg.inv(normal)[3:, 3:], np.eye(3) * settings.translation_sigma**2)
+
+
+def test_clean_points_is_pure_and_fix_timestamp_does_the_ordering():
+    from lcr_core.slam.tracking import clean_points, fix_timestamp
+
+    pts = np.random.default_rng(3).normal(size=(500, 3)) * 10
+    pts[7] = np.inf
+    pts[8] = pts[9]
+    cleaned = clean_points(Scan(pts, timestamp=1.0, index=4), ScanFilter())
+    assert len(cleaned.scan.points) == 498 and cleaned.dropped == 2 and cleaned.scan.timestamp == 1.0
+    later = fix_timestamp(cleaned, last_timestamp=0.5)
+    assert later.scan.timestamp == 1.0 and later.reason == cleaned.reason
+    stale = fix_timestamp(cleaned, last_timestamp=3.0)
+    assert stale.scan.timestamp > 3.0 and "not increasing" in stale.reason
+    assert fix_timestamp(clean_points(Scan(pts[:3]), ScanFilter()), 0.0).scan is None

@@ -6,7 +6,14 @@ import numpy as np
 import open3d as o3d
 
 from lcr_core import se3
-from plugins.odometry.features import curvature, elevation_deg, extract_features, ring_index, sweep_time
+from plugins.odometry.features import (
+    curvature,
+    elevation_deg,
+    extract_features,
+    pseudo_azimuth,
+    ring_index,
+    sweep_time,
+)
 from plugins.odometry.loam import FLoamOdometry
 from tests.synthetic import pose_xy_yaw, scan_at
 
@@ -110,3 +117,12 @@ def test_undistortion_moves_points_into_the_sweep_start_frame():
                          for p, s in zip(static, times)])
     fixed = FLoamOdometry._undistort(measured, times, motion)
     assert np.abs(fixed - static).max() < 0.05 < np.abs(measured - static).max()
+
+
+def test_pseudo_azimuth_orders_points_like_the_azimuth_and_wraps_behind_the_sensor():
+    az = np.random.default_rng(0).uniform(-np.pi, np.pi, 5000)
+    r = np.random.default_rng(1).uniform(0.5, 80.0, 5000)
+    p = pseudo_azimuth(r * np.cos(az), r * np.sin(az))
+    assert (np.argsort(p) == np.argsort(az)).all()
+    assert p.min() >= 0.0 and p.max() < 4.0
+    assert np.allclose(elevation_deg(np.array([[3.0, 4.0, 5.0]])), 45.0)

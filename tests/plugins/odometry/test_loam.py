@@ -102,3 +102,16 @@ def test_prediction_inside_a_degenerate_stretch_uses_the_last_good_speed():
     np.testing.assert_allclose(odom._predicted()[:3, 3], [1.0, 0.1, 0.0])
     odom.weak_axis_body = None  # not degenerate: plain constant velocity
     np.testing.assert_allclose(odom._predicted()[:3, 3], [0.4, 0.1, 0.0])
+
+
+@pytest.mark.parametrize("cls", [ALoamOdometry, FLoamOdometry])
+def test_features_prepared_ahead_give_the_same_poses(cls, fast_drive):
+    # The tracking loop runs prepare() for the next scan on another thread; the result must not
+    # depend on whether the features came from there or from register_frame itself.
+    _, scans = fast_drive
+    inline, ahead = cls(), cls()
+    for scan in scans[:4]:
+        a = inline.register_frame(scan)
+        b = ahead.register_frame(scan, prepared=ahead.prepare(scan))
+        assert np.array_equal(a.pose, b.pose) and a.min_eigenvalue == b.min_eigenvalue
+    assert ahead.prepare(Scan(points=np.full((20, 3), np.nan))) is None
