@@ -1,8 +1,8 @@
 """Per-scan time of the odometry plugins: kiss_icp (plugin vs kiss-icp called directly), aloam, floam.
 
-Usage: python benchmarks/bench_odometry.py [--beams 64] [--azimuths 1024] [--scans 20] [--repeats 3]
+Usage: python benchmarks/bench_odometry.py [--beams 64] [--azimuths 1024] [--scans 20] [--repeats 5]
 `run(scans=None) -> dict` is what `make bench` calls; without scans it ray-casts a drive through
-tests/synthetic.py's street (with street furniture). Times are medians over repeats of the mean
+tests/synthetic.py's street (with street furniture). Times are medians over interleaved repeats of the mean
 per-scan wall time, and process CPU time next to it (the machines are shared and noisy).
 """
 
@@ -51,20 +51,23 @@ def _plugin(name):
     return go
 
 
-def run(scans=None, repeats: int = 3) -> dict:
+def run(scans=None, repeats: int = 5) -> dict:
     scans = scans if scans is not None else make_scans()
     cases = {"kiss-icp direct": _kiss_direct, "kiss_icp plugin": _plugin("kiss_icp"),
              "aloam": _plugin("aloam"), "floam": _plugin("floam")}
     out = {"scans": len(scans), "points_mean": float(np.mean([len(s) for s in scans]))}
-    for name, fn in cases.items():
-        walls, cpus = [], []
-        for _ in range(repeats):
+    walls: dict[str, list[float]] = {name: [] for name in cases}
+    cpus: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(repeats):  # interleaved, so a burst of load on the machine hits every case alike
+        for name, fn in cases.items():
             w0, c0 = time.perf_counter(), time.process_time()
             fn(scans)
-            walls.append((time.perf_counter() - w0) / len(scans))
-            cpus.append((time.process_time() - c0) / len(scans))
-        out[name] = {"ms_per_scan": 1e3 * float(np.median(walls)), "cpu_ms_per_scan": 1e3 * float(np.median(cpus)),
-                     "hz": 1.0 / float(np.median(walls))}
+            walls[name].append((time.perf_counter() - w0) / len(scans))
+            cpus[name].append((time.process_time() - c0) / len(scans))
+    for name in cases:
+        out[name] = {"ms_per_scan": 1e3 * float(np.median(walls[name])),
+                     "cpu_ms_per_scan": 1e3 * float(np.median(cpus[name])),
+                     "hz": 1.0 / float(np.median(walls[name]))}
     print(f"odometry on {len(scans)} scans of {out['points_mean']:.0f} points (median of {repeats} runs)")
     print(f"{'':18s} {'ms/scan':>9s} {'cpu ms':>8s} {'Hz':>6s}")
     for name in cases:
@@ -78,7 +81,7 @@ def main() -> None:
     ap.add_argument("--beams", type=int, default=64)
     ap.add_argument("--azimuths", type=int, default=1024)
     ap.add_argument("--scans", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
     run(make_scans(a.scans, a.beams, a.azimuths), repeats=a.repeats)
 

@@ -34,6 +34,8 @@ loop_closing:
   min_score: 0.3
   max_degeneracy: 0.05
   initial_guess: none
+  max_discrepancy_sigmas: 4.0   # loops farther from the graph than this (odometry covariance + drift) are rejected
+  drift: 0.05                   # odometry drift allowance, metres per metre of path
 system:
   mode: sync
   max_frames: 0

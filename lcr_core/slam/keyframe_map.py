@@ -23,6 +23,10 @@ class KeyframeMap:
         self.lock = threading.RLock()
         self._descriptors: dict[tuple[int, int], np.ndarray] = {}
         self._cache: dict[int, np.ndarray] | None = None
+        # Per keyframe, from the first: the odometry edges' translational covariance summed in the
+        # world frame, and the path length (for LoopCloser's consistency test).
+        self._chain_cov: list[np.ndarray] = []
+        self._chain_length: list[float] = []
 
     def __getstate__(self) -> dict:
         # Scans stay out of checkpoints (megabytes each): `restore_scans` reads them back.
@@ -49,9 +53,16 @@ class KeyframeMap:
                 pose = self.pose(prev.id) @ relative
                 self.backend.add_node(kf.id, pose)
                 self.backend.add_odometry(prev.id, kf.id, relative, information)
+                # No information: the backend's default noise, unknown here; NaN turns the test off.
+                cov = np.linalg.inv(information)[3:, 3:] if information is not None else np.full((3, 3), np.nan)
+                R = prev.odom_pose[:3, :3]
+                self._chain_cov.append(self._chain_cov[-1] + R @ cov @ R.T)
+                self._chain_length.append(self._chain_length[-1] + float(np.linalg.norm(relative[:3, 3])))
             else:
                 pose = np.eye(4)
                 self.backend.add_node(kf.id, pose)
+                self._chain_cov.append(np.zeros((3, 3)))
+                self._chain_length.append(0.0)
             self.keyframes.append(kf)
             self._cache = None
             return pose
@@ -67,6 +78,12 @@ class KeyframeMap:
             self.backend.add_loop(i, j, relative, information)
             self.backend.optimize()
             self._cache = None
+
+    def chain(self, a: int, b: int) -> tuple[np.ndarray, float]:
+        """World-frame translational covariance the odometry edges between keyframes a and b add up
+        to (weak-axis inflation included), and the path length between them."""
+        lo, hi = sorted((a, b))
+        return self._chain_cov[hi] - self._chain_cov[lo], self._chain_length[hi] - self._chain_length[lo]
 
     def relative_estimate(self, source: Keyframe, target: Keyframe) -> np.ndarray:
         """Current estimate of the transform taking source points into the target frame."""

@@ -26,6 +26,7 @@ class LoopRecord:
     transform: np.ndarray  # query LiDAR frame -> match LiDAR frame
     min_eigenvalue: float
     seconds: float
+    reason: str = ""  # why a candidate was rejected: score | degenerate | inconsistent
 
 
 class LoopCloser:
@@ -36,9 +37,27 @@ class LoopCloser:
 
     def verify(self, result: RegistrationResult) -> bool:
         """Reliability score, and no degenerate alignment: aliased tunnel sections pass RMSE tests."""
+        return not self._rejection(result)
+
+    def _rejection(self, result: RegistrationResult) -> str:
         lam = result.min_eigenvalue
-        degenerate = self.settings.max_degeneracy > 0 and lam == lam and lam < self.settings.max_degeneracy
-        return result.score >= self.settings.min_score and not degenerate
+        if result.score < self.settings.min_score:
+            return "score"
+        if self.settings.max_degeneracy > 0 and lam == lam and lam < self.settings.max_degeneracy:
+            return "degenerate"
+        return ""
+
+    def discrepancy(self, kf: Keyframe, match: Keyframe, transform: np.ndarray) -> float:
+        """Mahalanobis distance (sigmas) between where the loop and the graph put the query keyframe,
+        in the covariance the odometry edges between the two add up to plus the drift allowance."""
+        with self.kmap.lock:
+            measured = self.kmap.pose(match.id) @ transform
+            e = measured[:3, 3] - self.kmap.pose(kf.id)[:3, 3]
+            cov, length = self.kmap.chain(match.id, kf.id)
+        if not np.isfinite(cov).all():  # an edge without information: no test, the robust kernel decides
+            return 0.0
+        cov = cov + (self.settings.translation_sigma**2 + (self.settings.drift * length) ** 2) * np.eye(3)
+        return float(np.sqrt(e @ np.linalg.solve(cov, e)))
 
     def _initial(self, kf: Keyframe, match: Keyframe, hit: RetrievalHit) -> np.ndarray | None:
         mode = self.settings.initial_guess
@@ -62,12 +81,16 @@ class LoopCloser:
                 match = self.kmap.keyframes[hit.key]
                 start = time.perf_counter()
                 result = self.registration.register(kf.scan, match.scan, self._initial(kf, match, hit))
-                accepted = self.verify(result)
+                reason = self._rejection(result)
+                gate = self.settings.max_discrepancy_sigmas
+                if not reason and gate > 0 and self.discrepancy(kf, match, np.asarray(result.transform)) > gate:
+                    reason = "inconsistent"
+                accepted = not reason
                 if accepted:
                     info = edge_information(self.settings.rotation_sigma, self.settings.translation_sigma)
                     self.kmap.add_constraint(match.id, kf.id, result.transform, info)
                 records.append(LoopRecord(kf.id, match.id, kf.scan_index, match.scan_index, float(hit.distance),
                                           float(result.score), accepted, np.asarray(result.transform),
-                                          float(result.min_eigenvalue), time.perf_counter() - start))
+                                          float(result.min_eigenvalue), time.perf_counter() - start, reason))
         self.retrieval.add(kf.id, descriptor)
         return records

@@ -62,7 +62,7 @@ def _progress(enabled: bool, total: int):
                     TimeRemainingColumn(), disable=not enabled, transient=False)
 
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: keyframe map keeps the odometry chain's covariance
 
 
 def _identity(cfg: DictConfig) -> str:
@@ -185,6 +185,7 @@ def write_outputs(cfg: DictConfig, system: SlamSystem, dataset, out: Path, secon
                                          for kf in system.kmap.keyframes)),
         "loops_candidates": len(system.loops),
         "loops_accepted": int(sum(r.accepted for r in system.loops)),
+        "loops_inconsistent": int(sum(r.reason == "inconsistent" for r in system.loops)),
         "relocalizations": int(sum(r.accepted for r in system.relocalizations)),
         "relocalization_attempts": len(system.relocalizations),
         "skipped_scans": system.stats.skipped_scans,

@@ -55,6 +55,12 @@ class LoopClosingSettings:
     initial_guess: str = "none"  # none | estimate (the current pose-graph estimate)
     rotation_sigma: float = 0.02
     translation_sigma: float = 0.1
+    # Consistency with the odometry (0: off): where the loop puts the query keyframe is compared with
+    # the graph's estimate, in the covariance the odometry edges between the two add up to (a
+    # tunnel's weak-axis inflation included) plus `drift` x path length; beyond this many sigmas the
+    # loop is rejected. Perceptual aliasing (two town blocks alike) passes score and degeneracy tests.
+    max_discrepancy_sigmas: float = 4.0
+    drift: float = 0.05  # odometry drift as a fraction of the path length (metres per metre)
 
 
 @dataclass

@@ -3,14 +3,16 @@
 sim-demo (two laps, ~170 keyframes a lap at 1 m spacing) with a known-drift odometry, Scan Context +
 ICP loop closing and the iSAM2 back-end. Every fifth loop query gets a wrong old keyframe, and its
 registration a wrong transform (metres, degrees) with score 0.9 and a well-constrained alignment:
-score and degeneracy checks cannot see these, so what this test holds up is the Cauchy kernel on
-loop edges against the true loops around them.
+score and degeneracy checks cannot see these. What stops them: the consistency test of loop closing
+(the loop against the odometry chain's covariance plus a drift allowance) and, for those it lets
+through or with that test off, the Cauchy kernel on loop edges against the true loops around them.
 """
 
 import warnings
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from lcr_core import config
 from lcr_core.eval import trajectory as traj_eval
@@ -23,8 +25,8 @@ OVERRIDES = [f"dataset.cache_dir={CACHE}", "dataset.azimuths=512", "dataset.prog
              "system.checkpoint_every=0", "loop_closing.rate_hz=2.0"]
 
 
-def _run(tmp_path, faults: FalseLoops | None) -> tuple[float, object, np.ndarray]:
-    cfg = config.compose("kiss_icp_sc_icp", [*OVERRIDES, f"output_dir={tmp_path}"])
+def _run(tmp_path, faults: FalseLoops | None, extra: tuple[str, ...] = ()) -> tuple[float, object, np.ndarray]:
+    cfg = config.compose("kiss_icp_sc_icp", [*OVERRIDES, *extra, f"output_dir={tmp_path}"])
     system, dataset = slam_run.build_system(cfg, load_registry())
     gt = dataset.ground_truth()
     system.odometry = DriftingOdometry(gt, yaw_deg_per_m=0.1, scale=1.02)
@@ -42,19 +44,27 @@ def _run(tmp_path, faults: FalseLoops | None) -> tuple[float, object, np.ndarray
     return traj_eval.ape(gt, est)["rmse"], system, gt
 
 
-def test_false_loops_at_20_percent_keep_ape_within_10_percent(tmp_path):
-    clean_ape, clean, gt = _run(tmp_path / "clean", None)
+@pytest.mark.parametrize("consistency", [True, False], ids=["consistency-test", "kernel-only"])
+def test_false_loops_at_20_percent_keep_ape_within_10_percent(tmp_path, consistency):
+    extra = () if consistency else ("loop_closing.max_discrepancy_sigmas=0",)
+    clean_ape, clean, gt = _run(tmp_path / "clean", None, extra)
     assert sum(r.accepted for r in clean.loops) >= 20, "the clean run must close real loops for this to mean much"
     faults = FalseLoops(rate=0.2, seed=0, forge=True)
-    faulty_ape, faulty, _ = _run(tmp_path / "faulty", faults)
+    faulty_ape, faulty, _ = _run(tmp_path / "faulty", faults, extra)
     forged = faults.forged_pairs()
-    accepted_forged = [r for r in faulty.loops if r.accepted and (r.query, r.match) in forged]
+    forged_records = [r for r in faulty.loops if (r.query, r.match) in forged]
+    accepted_forged = [r for r in forged_records if r.accepted]
     share = len(faults.injected) / faults.queries
     print(f"clean APE {clean_ape:.3f} m ({sum(r.accepted for r in clean.loops)} loops); with {len(forged)} false "
           f"candidates in {faults.queries} queries ({share:.0%}): APE {faulty_ape:.3f} m, "
-          f"{len(accepted_forged)} of them passed the local checks")
-    assert 0.18 <= share <= 0.22
+          f"{len(accepted_forged)} of them accepted, "
+          f"{sum(r.reason == 'inconsistent' for r in forged_records)} rejected as inconsistent")
+    assert 0.18 <= share <= 0.22 and len(forged) >= 5
     # The forged pairs are wrong (ground truth) and, by construction, pass score and degeneracy checks:
-    assert all(not traj_eval.loop_is_true(gt, r.query, r.match, r.transform) for r in accepted_forged)
-    assert len(accepted_forged) >= 0.8 * len(forged) >= 5
+    assert all(not traj_eval.loop_is_true(gt, r.query, r.match, r.transform) for r in forged_records)
+    assert all(r.reason in ("", "inconsistent") for r in forged_records)
+    if not consistency:  # then everything rests on the kernel
+        assert len(accepted_forged) >= 0.8 * len(forged)
+    else:
+        assert len(accepted_forged) < len(forged)
     assert faulty_ape <= 1.10 * clean_ape

@@ -106,3 +106,40 @@ def test_relocalization_fills_its_own_database_when_no_loop_closer_does():
         reloc(kf)
     assert retrieval.added == [0, 1, 2, 3]        # every keyframe, degenerated or not
     assert [c[:2] for c in reg.calls] == [(30, 20)]  # only the degenerated one is relocalized
+
+
+def _chain(degenerate_edge: int | None = None) -> KeyframeMap:
+    """Five keyframes 1 m apart along x; edges of 5 cm sigma, one of 3 m along x when degenerate."""
+    kmap = KeyframeMap(load_registry().build("backend", {"name": "isam2"}))
+    for i in range(5):
+        kf = Keyframe(i, i, Scan(np.zeros((1, 3)), index=i), se3.make(translation=(i, 0, 0)), timestamp=float(i))
+        cov = np.diag([0.01**2] * 3 + [0.05**2] * 3)
+        if i == degenerate_edge:
+            cov[3, 3] += 3.0**2
+        kmap.add(kf, None if i == 0 else se3.make(translation=(1, 0, 0)), np.linalg.inv(cov))
+    return kmap
+
+
+def test_a_loop_the_odometry_cannot_explain_is_rejected_as_inconsistent():
+    # The graph has keyframe 4 at 4 m with centimetres of uncertainty; the loop claims 30 m.
+    kmap = _chain()
+    loop = ScriptedRegistration(0.9, transform=se3.make(translation=(30.0, 0, 0)))
+    closer = LoopCloser(LoopClosingSettings(rate_hz=0, exclude_recent=3), ScriptedRetrieval([RetrievalHit(0, 0.1)]),
+                        loop, kmap)
+    (record,) = closer(kmap.keyframes[4])
+    assert not record.accepted and record.reason == "inconsistent"
+    assert np.allclose(kmap.pose(4)[:3, 3], [4, 0, 0], atol=1e-6)
+
+
+def test_a_loop_explained_by_a_degenerate_edge_is_accepted_and_corrects_the_graph():
+    # A 6 m slip along the weak axis of one degenerated edge (2 sigma): consistent with the odometry's
+    # own covariance, while the drift allowance alone (5 % of 4 m) could not explain it.
+    kmap = _chain(degenerate_edge=2)
+    loop = ScriptedRegistration(0.9, transform=se3.make(translation=(-2.0, 0, 0)))  # 4 -> 0: at -2 m
+    closer = LoopCloser(LoopClosingSettings(rate_hz=0, exclude_recent=3), ScriptedRetrieval([RetrievalHit(0, 0.1)]),
+                        loop, kmap)
+    (record,) = closer(kmap.keyframes[4])
+    assert record.accepted and record.reason == ""
+    assert abs(kmap.pose(4)[0, 3] - (-2.0)) < 0.1
+    assert abs(kmap.pose(1)[0, 3] - 1.0) < 0.05  # the well-constrained edges keep their length
+    assert closer.discrepancy(kmap.keyframes[4], kmap.keyframes[0], se3.make(translation=(-2.0, 0, 0))) < 0.1

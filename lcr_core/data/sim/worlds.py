@@ -278,11 +278,40 @@ def highway_world(seed: int, length: float = 520.0, width: float = 220.0, half_w
     return World("highway", b.build(), terrain, (0.0, 0.0, length, width), nodes, half_width=half_width)
 
 
+def dress_farm(b: MeshBuilder, e: _Edge, rng, hw: float) -> None:
+    """A country road: a post-and-wire fence on one side, a power line, scattered trees, and a
+    farmstead every 60-90 m (barns and sheds set back from the road)."""
+    for along in np.arange(0.0, e.length, 3.0):  # fence posts: a regular pattern along the road
+        p, z = e.xy(along, hw + 3.0), e.ground(along, hw + 3.0)
+        b.box(p, z - 0.3, (0.12, 0.12, 1.5), e.yaw, "bark")
+    for along in np.arange(rng.uniform(5, 20), e.length, 40.0):
+        _pole(b, e, rng, along, -(hw + 2.0), 8.0, False)
+    for along in np.arange(rng.uniform(0, 10), e.length, rng.uniform(8, 20)):
+        if rng.random() < 0.6:
+            lat = rng.choice([-1.0, 1.0]) * rng.uniform(hw + 4.0, hw + 25.0)
+            q = e.xy(along, lat)
+            _tree(b, rng, q[0], q[1], e.ground(along, lat), rng.uniform(0.8, 1.4))
+    along = rng.uniform(10, 40)
+    while along < e.length - 15:
+        side = rng.choice([-1.0, 1.0])
+        for _ in range(rng.integers(1, 4)):
+            w, depth, setback = rng.uniform(8, 25), rng.uniform(8, 16), rng.uniform(10, 30)
+            at = along + rng.uniform(-10, 10)
+            zmin, zmax = e.footprint_z(at, side * (hw + setback + depth / 2), w, depth)
+            b.box(e.xy(at, side * (hw + setback + depth / 2)), zmin - 0.5, (w, depth, rng.uniform(4, 9) + zmax - zmin),
+                  e.yaw + rng.uniform(-0.3, 0.3), "facade")
+        along += rng.uniform(60, 90)
+
+
 def tunnel_world(seed: int, length: float = 320.0, width: float = 100.0, tunnel: tuple[float, float] = (60.0, 260.0),
                  half_width: float = 7.5, tunnel_speed: float = 4.5, terrain_amplitude: float = 2.5,
-                 margin: float = 130.0, cell: float = 3.0) -> World:
-    """A loop: one long side through a featureless tunnel, the opposite side across an open field with
-    only a distant embankment (degenerate along the road), town streets on the short sides."""
+                 margin: float = 130.0, cell: float = 3.0, field: str = "open") -> World:
+    """A loop: one long side through a featureless tunnel, town streets on the short sides, and on the
+    opposite side either an open field with only a distant embankment (`field="open"`: degenerate
+    along the road like the tunnel, so a lap's length is unobservable) or a country road with
+    fences, trees and farms (`field="farm"`: the tunnel is the only degenerate stretch)."""
+    if field not in ("open", "farm"):
+        raise ValueError(f"tunnel_world: field must be 'open' or 'farm', got {field!r}")
     rng = np.random.default_rng([seed, 1])
     terrain = Terrain(np.random.default_rng([seed, 2]), terrain_amplitude, 300.0)
     b = MeshBuilder()
@@ -312,6 +341,9 @@ def tunnel_world(seed: int, length: float = 320.0, width: float = 100.0, tunnel:
         for y in (-(wall + 20.0), wall + 20.0):
             b.box((x, y), z - 1.0, (2.0, 40.0, 14.0), 0.0, "concrete")
         b.box((x, 0.0), z + 6.0, (2.0, 2 * wall, 8.0), 0.0, "concrete")
+    if field == "farm":
+        e = _Edge(corners[2], corners[3], 1, terrain, trim)
+        dress_farm(b, e, rng, half_width)
     # The open field: a single long embankment far off the road, parallel to it.
     xs = np.arange(0.0, length + 1.0, 4.0)
     y_emb = width + 35.0
