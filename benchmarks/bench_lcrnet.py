@@ -4,6 +4,10 @@ retrieval-mode descriptor time vs. registration-mode time per scan.
 Run: .venv/bin/python benchmarks/bench_lcrnet.py [--config small] [--repeats 3]
 Uses two real KITTI scans from ../shared/data/kitti00_loops when present (0.3 m voxels, 14.5-17.9k
 points), else a dense synthetic street pair. Weights are random: this measures cost, not accuracy.
+
+The per-keyframe stage (pyramid + KPEncoder) is also timed with KPConv on its tensor path
+(`kpconv_kernels.disabled()`, the code before issue 8's compiled kernels), alternating with the
+default path in the same process, so `encoder_compiled_speedup` compares like with like.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from lcr_core.lcrnet.model import LCRNet, ModelConfig  # noqa: E402
 from lcr_core.lcrnet.preprocess import calibrate_neighbor_limits  # noqa: E402
+from lcr_core.nn import kpconv_kernels  # noqa: E402
 
 KITTI = ROOT.parent / "shared" / "data" / "kitti00_loops"
 
@@ -76,6 +81,16 @@ def run(config: str = "small", repeats: int = 3, threads: int | None = None, cal
     result["points"] = [[len(p) for p in pa.points], [len(p) for p in pb.points]]
     result["pyramid_s_per_scan"] = t_pyr / 2
     t_enc, levels = _median(lambda: model.encoder(pa), repeats)
+    result["kpconv_kernels"] = "numba" if kpconv_kernels.available() else "tensor (numba not installed)"
+    fast, tensor = [], []
+    for _ in range(repeats):  # alternating, so machine load hits both alike
+        fast.append(_median(lambda: model.encoder(pa), 1)[0])
+        with kpconv_kernels.disabled():
+            tensor.append(_median(lambda: model.encoder(pa), 1)[0])
+    result["encoder_s_per_scan"] = statistics.median(fast)
+    result["encoder_tensor_path_s_per_scan"] = statistics.median(tensor)
+    result["encoder_compiled_speedup"] = statistics.median(tensor) / statistics.median(fast)
+    result["pyramid_plus_encoder_s_per_scan"] = result["pyramid_s_per_scan"] + statistics.median(fast)
     t_glob, _ = _median(lambda: model.global_head(levels[-1]), repeats)
     t_dec, _ = _median(lambda: model.decoder(pa, levels), repeats)
     t_describe, _ = _median(lambda: model.describe(pa), repeats)

@@ -5,6 +5,8 @@ FAISS key index (flat vs. numpy brute force at 5k and 1M keys, IVF / HNSW recall
 Run: .venv/bin/python benchmarks/bench_lcrnet_plugins.py [--model small] [--large 1000000]
 Weights: weights/lcrnet_sim.pt when it exists, else a randomly initialised `--model` (cost only).
 Scans: two real KITTI scans from ../shared/data/kitti00_loops when present, else synthetic ones.
+Retrieval mode is also timed with KPConv on its tensor path (`kpconv_kernels.disabled()`: no
+compiled kernels), alternating with the default path in one process.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ sys.path.insert(0, str(ROOT))
 from lcr_core.geometry import solvers  # noqa: E402
 from lcr_core.lcrnet import checkpoint as ckpt_mod  # noqa: E402
 from lcr_core.lcrnet.model import LCRNet, ModelConfig  # noqa: E402
+from lcr_core.nn import kpconv_kernels  # noqa: E402
 from lcr_core.types import Scan  # noqa: E402
 from plugins import lcrnet_common as common  # noqa: E402
 from plugins.registration.lcrnet import LCRNetLGR  # noqa: E402
@@ -80,8 +83,16 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
     sa, sb = Scan(a), Scan(b)
     cached.register(sa, sb)
     again, _ = _median(lambda: cached.register(sa, sb), repeat)
-    return {"retrieval_mode_ms_per_scan": describe * 1e3, "registration_mode_ms_per_pair": register * 1e3,
+    fast, tensor = [], []
+    for _ in range(repeat):  # alternating, so machine load hits both alike
+        fast.append(_median(lambda: retrieval.describe(Scan(a)), 1)[0])
+        with kpconv_kernels.disabled():
+            tensor.append(_median(lambda: retrieval.describe(Scan(a)), 1)[0])
+    return {"kpconv_kernels": "numba" if kpconv_kernels.available() else "tensor (numba not installed)",
+            "retrieval_mode_ms_per_scan": describe * 1e3, "registration_mode_ms_per_pair": register * 1e3,
             "registration_vs_retrieval_ratio": register / describe,
+            "retrieval_mode_tensor_path_ms_per_scan": statistics.median(tensor) * 1e3,
+            "retrieval_mode_compiled_speedup": statistics.median(tensor) / statistics.median(fast),
             "registration_cached_features_ms_per_pair": again * 1e3,
             "registration_blocks_ms": {k: v * 1e3 for k, v in result.extras["timings"].items()}}
 

@@ -39,13 +39,13 @@ class KPEncoder(nn.Module):
         p, nb = pyramid.points, pyramid.neighbors
         x = pyramid.features if features is None else features
         # Blocks on one neighbourhood share its kernel influence (computed once, the costly part).
-        infl = self.stage1[0].conv.influence(p[0], p[0], nb[0])
+        infl = self.stage1[0].conv.prepare(p[0], p[0], nb[0])
         for block in self.stage1:
             x = block(p[0], p[0], x, nb[0], infl)
         out = [x]
         for level, (strided, *blocks) in enumerate(self.stages, start=1):
             x = strided(p[level], p[level - 1], x, pyramid.subsampling[level - 1])
-            infl = blocks[0].influence(p[level], p[level], nb[level])
+            infl = blocks[0].prepare(p[level], p[level], nb[level])
             for block in blocks:
                 x = block(p[level], p[level], x, nb[level], infl)
             out.append(x)

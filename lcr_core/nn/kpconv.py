@@ -3,16 +3,49 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
+from lcr_core.nn import kpconv_kernels as kernels
 from lcr_core.nn.ops import gather_padded, max_pool
 
 Tensor = torch.Tensor
 
 # Shadow neighbours sit this far away, so their influence on every kernel point is exactly zero.
 _FAR = 1.0e6
+
+
+@dataclass
+class Influence:
+    """A neighbourhood's kernel influence from the compiled kernel: kernel-point-major (K, M * H),
+    and its non-zero entries per query (row pointers, support index, kernel point, weight) that the
+    compiled aggregation reads."""
+
+    kernel_major: Tensor
+    sparse: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    shape: tuple[int, int]  # (M, H)
+    count: Tensor | None = None  # (M, 1) real neighbours per query (at least 1), set on first use
+
+    @property
+    def dense(self) -> Tensor:
+        """(M, H, K), as `KPConv.influence` returns it."""
+        return self.kernel_major.T.reshape(*self.shape, -1)
+
+
+def _compiled(*tensors: Tensor) -> bool:
+    """Whether the compiled kernels may run: Numba present, float32 CPU tensors, no autograd."""
+    if not kernels.available():
+        return False
+    grad = torch.is_grad_enabled()
+    return all(t.device.type == "cpu" and t.dtype == torch.float32 and not (grad and t.requires_grad)
+               for t in tensors)
+
+
+def _np(t: Tensor) -> np.ndarray:
+    return np.ascontiguousarray(t.detach().numpy())
 
 
 def kernel_layout(kernel_size: int = 15) -> Tensor:
@@ -42,33 +75,47 @@ class KPConv(nn.Module):
     def influence(self, q_points: Tensor, s_points: Tensor, neighbors: Tensor) -> Tensor:
         """(M, H, K) linear influence of every neighbour on every kernel point. Convolutions with the
         same neighbourhood, radius and sigma share it (the kernel layout is fixed), so callers may
-        compute it once and pass it to each.
-
-        Without autograd the result is a transposed view of an (M, K, H) contiguous tensor: the
-        layout the per-point (K, H) @ (H, C) products of `forward` run fastest on."""
-        rel = gather_padded(s_points, neighbors, _FAR) - q_points[:, None, :]  # (M, H, 3)
+        compute it once and pass it to each (or `prepare` it: the same, plus its sparse form)."""
         kp = self.kernel_points
+        if _compiled(q_points, s_points, kp):
+            return self.prepare(q_points, s_points, neighbors).dense
+        rel = gather_padded(s_points, neighbors, _FAR) - q_points[:, None, :]  # (M, H, 3)
         # |rel - kp|^2 expanded, so no (M, H, K, 3) tensor is materialised.
         if torch.is_grad_enabled() and (rel.requires_grad or kp.requires_grad):
             d2 = (rel * rel).sum(-1, keepdim=True) - 2.0 * rel @ kp.T + (kp * kp).sum(-1)
             return torch.clamp(1.0 - torch.sqrt(torch.clamp(d2, min=1e-12)) / self.sigma, min=0.0)
-        # Without autograd the same arithmetic in place, |kp|^2 added inside the product, and the
-        # transposition folded into the last pass.
-        m, h = neighbors.shape
-        d2 = torch.addmm((kp * kp).sum(-1), rel.view(m * h, 3), kp.T, alpha=-2.0).view(m, h, len(kp))
-        d2.add_((rel * rel).sum(-1, keepdim=True)).clamp_(min=1e-12).sqrt_()
-        out = torch.empty((m, len(kp), h), dtype=d2.dtype, device=d2.device)
-        torch.mul(d2.transpose(1, 2), -1.0 / self.sigma, out=out).add_(1.0).clamp_(min=0.0)
-        return out.transpose(1, 2)
+        # Without autograd the same arithmetic in place: half the memory traffic.
+        d2 = torch.matmul(rel, kp.T).mul_(-2.0).add_((rel * rel).sum(-1, keepdim=True)).add_((kp * kp).sum(-1))
+        return d2.clamp_(min=1e-12).sqrt_().mul_(-1.0 / self.sigma).add_(1.0).clamp_(min=0.0)
+
+    def prepare(self, q_points: Tensor, s_points: Tensor, neighbors: Tensor) -> Tensor | Influence:
+        """The influence to share between convolutions of one neighbourhood: with the compiled
+        kernels an `Influence` (dense and sparse form, computed in one pass), else the tensor."""
+        if not _compiled(q_points, s_points, self.kernel_points):
+            return self.influence(q_points, s_points, neighbors)
+        km, *sparse = kernels.influence(_np(q_points), _np(s_points), _np(neighbors), _np(self.kernel_points),
+                                        float(self.sigma))
+        return Influence(torch.from_numpy(km), tuple(sparse), tuple(neighbors.shape))
 
     def forward(self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbors: Tensor,
-                influence: Tensor | None = None) -> Tensor:
+                influence: Tensor | Influence | None = None) -> Tensor:
         m, k = len(q_points), len(self.kernel_points)
         if influence is None:
-            influence = self.influence(q_points, s_points, neighbors)
-        nf = gather_padded(s_feats, neighbors)  # (M, H, C)
-        weighted = torch.matmul(influence.transpose(1, 2), nf)  # (M, K, C)
+            influence = self.prepare(q_points, s_points, neighbors)
+        if isinstance(influence, Influence) and _compiled(s_feats):
+            weighted = torch.from_numpy(kernels.aggregate_sparse(*influence.sparse, _np(s_feats), k))
+        else:
+            dense = influence.dense if isinstance(influence, Influence) else influence
+            if _compiled(s_feats, dense):
+                weighted = torch.from_numpy(kernels.aggregate(_np(dense), _np(neighbors), _np(s_feats)))
+            else:
+                nf = gather_padded(s_feats, neighbors)  # (M, H, C)
+                weighted = torch.matmul(dense.transpose(1, 2), nf)  # (M, K, C)
         out = weighted.reshape(m, k * self.in_dim) @ self.weights.reshape(k * self.in_dim, self.out_dim)
+        if isinstance(influence, Influence):
+            if influence.count is None:  # shared by the convolutions of the neighbourhood
+                influence.count = (neighbors < len(s_points)).sum(1, keepdim=True).clamp(min=1)
+            return out.div_(influence.count) if not out.requires_grad else out / influence.count
         count = (neighbors < len(s_points)).sum(1, keepdim=True).clamp(min=1)
         return out / count
 
@@ -89,6 +136,17 @@ class GroupNorm(nn.Module):
             return self.norm.bias.expand_as(x) + 0.0 * x
         return self.norm(x.T.unsqueeze(0)).squeeze(0).T
 
+    def fused(self, x: Tensor, act: nn.Module) -> Tensor:
+        """act(self(x)) for act = LeakyReLU or Identity, in one compiled kernel when it may run."""
+        norm = self.norm
+        if norm.affine and len(x) * (x.shape[1] // norm.num_groups) > 1 and \
+                isinstance(act, nn.LeakyReLU | nn.Identity) and _compiled(x, norm.weight, norm.bias):
+            leaky = isinstance(act, nn.LeakyReLU)
+            return torch.from_numpy(kernels.group_norm(
+                _np(x), norm.num_groups, _np(norm.weight), _np(norm.bias), float(norm.eps),
+                float(act.negative_slope) if leaky else 0.0, leaky))
+        return act(self(x))
+
 
 class UnaryBlock(nn.Module):
     """Linear + GroupNorm (+ LeakyReLU)."""
@@ -100,7 +158,7 @@ class UnaryBlock(nn.Module):
         self.act = nn.LeakyReLU(0.1) if activation else nn.Identity()
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.act(self.norm(self.linear(x)))
+        return self.norm.fused(self.linear(x), self.act)
 
 
 class ConvBlock(nn.Module):
@@ -113,8 +171,8 @@ class ConvBlock(nn.Module):
         self.act = nn.LeakyReLU(0.1)
 
     def forward(self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbors: Tensor,
-                influence: Tensor | None = None) -> Tensor:
-        return self.act(self.norm(self.conv(q_points, s_points, s_feats, neighbors, influence)))
+                influence: Tensor | Influence | None = None) -> Tensor:
+        return self.norm.fused(self.conv(q_points, s_points, s_feats, neighbors, influence), self.act)
 
 
 class ResidualBlock(nn.Module):
@@ -134,8 +192,11 @@ class ResidualBlock(nn.Module):
     def influence(self, q_points: Tensor, s_points: Tensor, neighbors: Tensor) -> Tensor:
         return self.conv.conv.influence(q_points, s_points, neighbors)
 
+    def prepare(self, q_points: Tensor, s_points: Tensor, neighbors: Tensor) -> Tensor | Influence:
+        return self.conv.conv.prepare(q_points, s_points, neighbors)
+
     def forward(self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbors: Tensor,
-                influence: Tensor | None = None) -> Tensor:
+                influence: Tensor | Influence | None = None) -> Tensor:
         x = self.unary2(self.conv(q_points, s_points, self.unary1(s_feats), neighbors, influence))
         shortcut = max_pool(s_feats, neighbors) if self.strided else s_feats
         return self.act(x + self.shortcut(shortcut))

@@ -11,6 +11,8 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from lcr_core.nn import kpconv_kernels as kernels
+
 Tensor = torch.Tensor
 
 
@@ -54,7 +56,7 @@ def _radius_neighbors_kdtree(q: np.ndarray, s: np.ndarray, radius: float, limit:
         return np.full((len(q), limit), len(s), dtype=np.int64)
     tree = cKDTree(s) if tree is None else tree
     _, idx = tree.query(q, k=limit, distance_upper_bound=radius, workers=-1)
-    return idx.reshape(len(q), limit).astype(np.int64)
+    return idx.reshape(len(q), limit).astype(np.int64, copy=False)
 
 
 def _radius_neighbors_torch(q: Tensor, s: Tensor, radius: float, limit: int, chunk: int = 4096) -> Tensor:
@@ -138,5 +140,9 @@ def gather_padded(features: Tensor, indices: Tensor, fill: float = 0.0) -> Tenso
 
 def max_pool(features: Tensor, neighbors: Tensor) -> Tensor:
     """Max over each query's neighbour features (shadow neighbours contribute 0)."""
+    if kernels.available() and features.device.type == "cpu" and features.dtype == torch.float32 and \
+            len(neighbors) and not (torch.is_grad_enabled() and features.requires_grad):
+        return torch.from_numpy(kernels.max_pool(np.ascontiguousarray(features.detach().numpy()),
+                                                 np.ascontiguousarray(neighbors.numpy())))
     # Gathering as (H, M, C) makes the reduction run over the outer axis: ~3x faster than max(1).
     return gather_padded(features, neighbors.T).amax(0)
