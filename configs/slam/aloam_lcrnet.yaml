@@ -3,9 +3,10 @@
 # Thresholds: rho_s on squared L2 descriptor distances (unit descriptors: 0..4), rho_r / min_score
 # on the mean assignment score of the final correspondences. The scores of the sim weights are
 # small (right registrations ~0.08-0.13): `lcr calibrate aloam_lcrnet dataset.preset=sim-tunnel-00
-# --spacing 8 --exclude-recent 25 --max-pairs 40` gave rho_r = 0.1045 (precision 1.0, recall 0.36,
-# with the 0.05 degeneracy check) for the shipped weights; rerun it when the weights change.
-# Their descriptor distances are tiny (true revisits ~1e-5): rho_s stays loose on purpose.
+# --spacing 8 --exclude-recent 25 --max-pairs 40` gave rho_r = 0.0985 (precision 1.0, recall 0.21,
+# with the 0.05 degeneracy check) and rho_s = 0.068 at the best F1 (0.61) for the shipped weights
+# (k-means-initialised global head); rerun it when the weights change. In the tunnel true and false
+# hits overlap in descriptor distance, so rho_s stays loose on purpose and registration decides.
 defaults:
   - base
   - odometry: aloam

@@ -67,10 +67,11 @@ def test_exclude_recent_is_honoured(filled):
     assert component.query(descriptors[0], k=3, exclude_recent=n) == []
 
 
-# The shipped LCR-Net global head came out of a too-short linear probe with collapsed descriptors
-# (distances ~1e-5, the revisit ranks 4th of 5): a known miss of issue 6. Strict, so a fixed
-# checkpoint turns this red until the entry is removed.
-KNOWN_MISSES = {"lcrnet": "shipped global head is collapsed (issue 6)"}
+# The shipped LCR-Net global head (simulator-trained linear probe, issue 6) is no longer collapsed
+# (distances 0.11-0.18 here instead of ~1e-5), but on this synthetic street the revisit of place 1
+# still ranks 2nd of 5, behind place 0: a known miss. Strict, so a better checkpoint turns this red
+# until the entry is removed.
+KNOWN_MISSES = {"lcrnet": "shipped global head ranks the revisit 2nd of 5 on the synthetic street (issue 6)"}
 
 
 def test_revisit_beats_distant_places(filled, request):
