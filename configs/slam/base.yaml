@@ -14,9 +14,10 @@ tracking:
     max_coordinate: 1000.0
     max_range: 120.0
   use_odometry_information: false
-  rotation_sigma: 0.01
+  rotation_sigma: 0.001       # rad per keyframe step (see lcr_core/slam/settings.py)
   translation_sigma: 0.05
-  degenerate_sigma: 10.0
+  degenerate_sigma_per_metre: 1.0   # weak-axis sigma of a degenerated step, per metre of it
+  degenerate_sigma_min: 1.0
 relocalization:
   enabled: false
   rho_r: 0.5
@@ -31,11 +32,10 @@ loop_closing:
   exclude_recent: 100
   top_k: 1
   rate_hz: 1.0
-  min_score: 0.3
+  min_score: 0.47                # `lcr calibrate aloam_sc_icp --presets sim-town-00,sim-tunnel-00`: precision 0.99
   max_degeneracy: 0.05
   initial_guess: none
-  max_discrepancy_sigmas: 4.0   # loops farther from the graph than this (odometry covariance + drift) are rejected
-  drift: 0.05                   # odometry drift allowance, metres per metre of path
+  max_discrepancy_sigmas: 4.0   # loops farther from the graph than this (odometry's own sigma, summed) are rejected
 system:
   mode: sync
   max_frames: 0

@@ -16,6 +16,17 @@ def edge_information(rotation_sigma: float, translation_sigma: float) -> np.ndar
     return np.diag([rotation_sigma**-2] * 3 + [translation_sigma**-2] * 3)
 
 
+def _sqrt_parts(information: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Square root of an edge's translational covariance, and of its part above the smallest
+    eigenvalue (zero for isotropic edges, sigma a a^T for a weak axis a). No information: the
+    backend's default noise, unknown here; NaN switches the consistency test off."""
+    if information is None:
+        return np.full((3, 3), np.nan), np.full((3, 3), np.nan)
+    vals, vecs = np.linalg.eigh(np.linalg.inv(information)[3:, 3:])
+    vals = np.clip(vals, 0.0, None)
+    return (vecs * np.sqrt(vals)) @ vecs.T, (vecs * np.sqrt(vals - vals[0])) @ vecs.T
+
+
 class KeyframeMap:
     def __init__(self, backend: Backend) -> None:
         self.backend = backend
@@ -23,10 +34,12 @@ class KeyframeMap:
         self.lock = threading.RLock()
         self._descriptors: dict[tuple[int, int], np.ndarray] = {}
         self._cache: dict[int, np.ndarray] | None = None
-        # Per keyframe, from the first: the odometry edges' translational covariance summed in the
-        # world frame, and the path length (for LoopCloser's consistency test).
-        self._chain_cov: list[np.ndarray] = []
-        self._chain_length: list[float] = []
+        # Per keyframe, from the first, in the world frame: the odometry edges' translational
+        # standard deviations (matrix square roots) summed linearly, i.e. as fully correlated errors
+        # (drift and a tunnel's bias are systematic, not a random walk); the same for their
+        # anisotropic part only (the weak-axis inflation of degenerated steps). For LoopCloser.
+        self._chain_sigma: list[np.ndarray] = []
+        self._chain_weak: list[np.ndarray] = []
 
     def __getstate__(self) -> dict:
         # Scans stay out of checkpoints (megabytes each): `restore_scans` reads them back.
@@ -53,16 +66,15 @@ class KeyframeMap:
                 pose = self.pose(prev.id) @ relative
                 self.backend.add_node(kf.id, pose)
                 self.backend.add_odometry(prev.id, kf.id, relative, information)
-                # No information: the backend's default noise, unknown here; NaN turns the test off.
-                cov = np.linalg.inv(information)[3:, 3:] if information is not None else np.full((3, 3), np.nan)
+                sigma, weak = _sqrt_parts(information)
                 R = prev.odom_pose[:3, :3]
-                self._chain_cov.append(self._chain_cov[-1] + R @ cov @ R.T)
-                self._chain_length.append(self._chain_length[-1] + float(np.linalg.norm(relative[:3, 3])))
+                self._chain_sigma.append(self._chain_sigma[-1] + R @ sigma @ R.T)
+                self._chain_weak.append(self._chain_weak[-1] + R @ weak @ R.T)
             else:
                 pose = np.eye(4)
                 self.backend.add_node(kf.id, pose)
-                self._chain_cov.append(np.zeros((3, 3)))
-                self._chain_length.append(0.0)
+                self._chain_sigma.append(np.zeros((3, 3)))
+                self._chain_weak.append(np.zeros((3, 3)))
             self.keyframes.append(kf)
             self._cache = None
             return pose
@@ -73,17 +85,18 @@ class KeyframeMap:
                 self._cache = self.backend.poses()
             return self._cache[key]
 
-    def add_constraint(self, i: int, j: int, relative: np.ndarray, information: np.ndarray) -> None:
+    def add_constraint(self, i: int, j: int, relative: np.ndarray, information: np.ndarray,
+                       robust: bool = True) -> None:
         with self.lock:
-            self.backend.add_loop(i, j, relative, information)
+            self.backend.add_loop(i, j, relative, information, robust=robust)
             self.backend.optimize()
             self._cache = None
 
-    def chain(self, a: int, b: int) -> tuple[np.ndarray, float]:
-        """World-frame translational covariance the odometry edges between keyframes a and b add up
-        to (weak-axis inflation included), and the path length between them."""
+    def chain(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """World-frame translational standard deviation (3x3, a matrix square root) the odometry edges
+        between keyframes a and b add up to as systematic errors, and its weak-axis part."""
         lo, hi = sorted((a, b))
-        return self._chain_cov[hi] - self._chain_cov[lo], self._chain_length[hi] - self._chain_length[lo]
+        return self._chain_sigma[hi] - self._chain_sigma[lo], self._chain_weak[hi] - self._chain_weak[lo]
 
     def relative_estimate(self, source: Keyframe, target: Keyframe) -> np.ndarray:
         """Current estimate of the transform taking source points into the target frame."""

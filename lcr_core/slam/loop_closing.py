@@ -47,17 +47,18 @@ class LoopCloser:
             return "degenerate"
         return ""
 
-    def discrepancy(self, kf: Keyframe, match: Keyframe, transform: np.ndarray) -> float:
-        """Mahalanobis distance (sigmas) between where the loop and the graph put the query keyframe,
-        in the covariance the odometry edges between the two add up to plus the drift allowance."""
+    def discrepancy(self, kf: Keyframe, match: Keyframe, transform: np.ndarray) -> tuple[float, float]:
+        """Mahalanobis distances (sigmas) between where the loop and the graph put the query keyframe:
+        in the standard deviation the odometry edges between the two add up to (systematically:
+        drift and a tunnel's bias accumulate linearly), and in its weak-axis part alone."""
         with self.kmap.lock:
             measured = self.kmap.pose(match.id) @ transform
             e = measured[:3, 3] - self.kmap.pose(kf.id)[:3, 3]
-            cov, length = self.kmap.chain(match.id, kf.id)
-        if not np.isfinite(cov).all():  # an edge without information: no test, the robust kernel decides
-            return 0.0
-        cov = cov + (self.settings.translation_sigma**2 + (self.settings.drift * length) ** 2) * np.eye(3)
-        return float(np.sqrt(e @ np.linalg.solve(cov, e)))
+            sigma, weak = self.kmap.chain(match.id, kf.id)
+        if not np.isfinite(sigma).all():  # an edge without information: no test, the robust kernel decides
+            return 0.0, float("inf")
+        noise = self.settings.translation_sigma**2 * np.eye(3)
+        return tuple(float(np.sqrt(e @ np.linalg.solve(S @ S.T + noise, e))) for S in (sigma, weak))
 
     def _initial(self, kf: Keyframe, match: Keyframe, hit: RetrievalHit) -> np.ndarray | None:
         mode = self.settings.initial_guess
@@ -81,14 +82,18 @@ class LoopCloser:
                 match = self.kmap.keyframes[hit.key]
                 start = time.perf_counter()
                 result = self.registration.register(kf.scan, match.scan, self._initial(kf, match, hit))
-                reason = self._rejection(result)
+                reason, robust = self._rejection(result), True
                 gate = self.settings.max_discrepancy_sigmas
-                if not reason and gate > 0 and self.discrepancy(kf, match, np.asarray(result.transform)) > gate:
-                    reason = "inconsistent"
+                if not reason and gate > 0:
+                    total, weak = self.discrepancy(kf, match, np.asarray(result.transform))
+                    reason = "inconsistent" if total > gate else ""
+                    # A correction the degenerated edges alone explain (a tunnel's slip, tens of
+                    # metres) enters without the robust kernel, which would take it for an outlier.
+                    robust = weak > gate
                 accepted = not reason
                 if accepted:
                     info = edge_information(self.settings.rotation_sigma, self.settings.translation_sigma)
-                    self.kmap.add_constraint(match.id, kf.id, result.transform, info)
+                    self.kmap.add_constraint(match.id, kf.id, result.transform, info, robust=robust)
                 records.append(LoopRecord(kf.id, match.id, kf.scan_index, match.scan_index, float(hit.distance),
                                           float(result.score), accepted, np.asarray(result.transform),
                                           float(result.min_eigenvalue), time.perf_counter() - start, reason))

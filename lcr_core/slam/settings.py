@@ -25,9 +25,16 @@ class TrackingSettings:
     keyframe: KeyframeSettings = field(default_factory=KeyframeSettings)
     scan_filter: ScanFilter = field(default_factory=ScanFilter)
     use_odometry_information: bool = False  # True: odometry edges carry the odometry's J^T J
-    rotation_sigma: float = 0.01  # rad, odometry edge noise per keyframe step
+    # rad per keyframe step. Yaw stays observed where translation is not (tunnel walls), and a loose
+    # value lets a loop bend a slipped tunnel instead of shortening it (sim-tunnel-02: APE 29 m at
+    # 0.01, 3.5 m at 0.001).
+    rotation_sigma: float = 0.001
     translation_sigma: float = 0.05  # m
-    degenerate_sigma: float = 10.0  # m, along the weak axis of a degenerated step
+    # Along the weak axis of a degenerated step, sigma = max(degenerate_sigma_min, this x step length):
+    # unobserved, the distance travelled may be off by its own size (a car braking in a tunnel while
+    # the odometry keeps its speed), but not by more, or a loop could fold a tunnel to nothing.
+    degenerate_sigma_per_metre: float = 1.0
+    degenerate_sigma_min: float = 1.0  # m; also covers odometry that stalls (steps near zero)
 
 
 @dataclass
@@ -56,11 +63,11 @@ class LoopClosingSettings:
     rotation_sigma: float = 0.02
     translation_sigma: float = 0.1
     # Consistency with the odometry (0: off): where the loop puts the query keyframe is compared with
-    # the graph's estimate, in the covariance the odometry edges between the two add up to (a
-    # tunnel's weak-axis inflation included) plus `drift` x path length; beyond this many sigmas the
-    # loop is rejected. Perceptual aliasing (two town blocks alike) passes score and degeneracy tests.
+    # the graph's estimate, in the standard deviation the odometry edges between the two add up to
+    # (summed as systematic errors: tracking.translation_sigma per keyframe is the drift allowance,
+    # a degenerated step's weak-axis sigma its possible bias); beyond this many sigmas the loop is
+    # rejected. Perceptual aliasing (two town blocks alike) passes score and degeneracy tests.
     max_discrepancy_sigmas: float = 4.0
-    drift: float = 0.05  # odometry drift as a fraction of the path length (metres per metre)
 
 
 @dataclass

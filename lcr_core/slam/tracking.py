@@ -120,7 +120,8 @@ def odometry_information(settings: TrackingSettings, relative: np.ndarray, odom:
     """6x6 information (GTSAM order: rotation, translation) of the edge between two keyframes.
 
     Degenerated steps get a large translational sigma along the weak axis (in the previous
-    keyframe's frame): with a uniform covariance the graph would spread a tunnel's slip over the lap.
+    keyframe's frame), in proportion to the step: with a uniform covariance the graph would spread a
+    tunnel's slip over the lap.
     """
     if settings.use_odometry_information and odom.information is not None:
         return np.asarray(odom.information, dtype=float)
@@ -128,5 +129,6 @@ def odometry_information(settings: TrackingSettings, relative: np.ndarray, odom:
     if odom.degenerate:
         axis = odom.weak_axis if odom.weak_axis is not None else np.array([1.0, 0.0, 0.0])
         axis = prev_pose[:3, :3].T @ (np.asarray(axis, float) / (np.linalg.norm(axis) + 1e-12))
-        cov[3:, 3:] += settings.degenerate_sigma**2 * np.outer(axis, axis)
+        sigma = max(settings.degenerate_sigma_min, settings.degenerate_sigma_per_metre * float(np.linalg.norm(relative[:3, 3])))
+        cov[3:, 3:] += sigma**2 * np.outer(axis, axis)
     return np.linalg.inv(cov)

@@ -43,7 +43,8 @@ class ChainBackend:
         self._odometry.append((int(i), int(j), rel))
         self._poses[int(j)] = self._poses[int(i)] @ rel
 
-    def add_loop(self, i: int, j: int, relative: np.ndarray, information: np.ndarray | None = None) -> None:
+    def add_loop(self, i: int, j: int, relative: np.ndarray, information: np.ndarray | None = None,
+                 robust: bool = True) -> None:
         self.loops.append((int(i), int(j), self._check(i, j, relative, "loop")))
 
     def optimize(self) -> None:

@@ -117,9 +117,10 @@ class ISAM2Backend:
         noise = self.odometry_noise if information is None else _information(information, f"odometry {i}->{j}")
         self._edge(i, j, relative, noise, "odometry")
 
-    def add_loop(self, i: int, j: int, relative: np.ndarray, information: np.ndarray | None = None) -> None:
+    def add_loop(self, i: int, j: int, relative: np.ndarray, information: np.ndarray | None = None,
+                 robust: bool = True) -> None:
         noise = self.loop_noise if information is None else _information(information, f"loop {i}->{j}")
-        if self.loop_robust_k > 0:
+        if robust and self.loop_robust_k > 0:
             noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(self.loop_robust_k), noise)
         self._edge(i, j, relative, noise, "loop")
         self._pending_loop = True

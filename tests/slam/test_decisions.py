@@ -128,13 +128,19 @@ def test_a_loop_the_odometry_cannot_explain_is_rejected_as_inconsistent():
                         loop, kmap)
     (record,) = closer(kmap.keyframes[4])
     assert not record.accepted and record.reason == "inconsistent"
+    total, weak = closer.discrepancy(kmap.keyframes[4], kmap.keyframes[0], loop.transform)
+    assert total > 4.0 and weak > total
     assert np.allclose(kmap.pose(4)[:3, 3], [4, 0, 0], atol=1e-6)
 
 
 def test_a_loop_explained_by_a_degenerate_edge_is_accepted_and_corrects_the_graph():
     # A 6 m slip along the weak axis of one degenerated edge (2 sigma): consistent with the odometry's
-    # own covariance, while the drift allowance alone (5 % of 4 m) could not explain it.
+    # own uncertainty, while the well-constrained edges (5 cm each) could not explain it. It enters
+    # without the robust kernel (the correction is the degenerated edge's, not an outlier).
     kmap = _chain(degenerate_edge=2)
+    calls = []
+    add_loop = kmap.backend.add_loop
+    kmap.backend.add_loop = lambda *a, **kw: (calls.append(kw.get("robust", True)), add_loop(*a, **kw))
     loop = ScriptedRegistration(0.9, transform=se3.make(translation=(-2.0, 0, 0)))  # 4 -> 0: at -2 m
     closer = LoopCloser(LoopClosingSettings(rate_hz=0, exclude_recent=3), ScriptedRetrieval([RetrievalHit(0, 0.1)]),
                         loop, kmap)
@@ -142,4 +148,5 @@ def test_a_loop_explained_by_a_degenerate_edge_is_accepted_and_corrects_the_grap
     assert record.accepted and record.reason == ""
     assert abs(kmap.pose(4)[0, 3] - (-2.0)) < 0.1
     assert abs(kmap.pose(1)[0, 3] - 1.0) < 0.05  # the well-constrained edges keep their length
-    assert closer.discrepancy(kmap.keyframes[4], kmap.keyframes[0], se3.make(translation=(-2.0, 0, 0))) < 0.1
+    assert calls == [False]
+    assert max(closer.discrepancy(kmap.keyframes[4], kmap.keyframes[0], se3.make(translation=(-2.0, 0, 0)))) < 0.1

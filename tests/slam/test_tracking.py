@@ -64,9 +64,11 @@ def test_degenerate_edges_are_loose_along_the_weak_axis_only():
     settings = TrackingSettings()
     prev = se3.make(se3.rot_z(np.pi / 2))  # weak axis world x = previous keyframe's -y
     odom = OdometryResult(pose=np.eye(4), degenerate=True, weak_axis=np.array([1.0, 0, 0]))
-    info = odometry_information(settings, np.eye(4), odom, prev)
-    cov = np.linalg.inv(info)[3:, 3:]
-    assert cov[1, 1] > 50 and cov[0, 0] < 0.01 and cov[2, 2] < 0.01
+    step = se3.make(translation=(0, 5.0, 0))  # 5 m along the weak axis
+    cov = np.linalg.inv(odometry_information(settings, step, odom, prev))[3:, 3:]
+    assert cov[1, 1] > 0.9 * 5.0**2 and cov[0, 0] < 0.01 and cov[2, 2] < 0.01  # sigma ~ the step
+    short = np.linalg.inv(odometry_information(settings, np.eye(4), odom, prev))[3:, 3:]
+    assert np.isclose(short[1, 1], settings.degenerate_sigma_min**2 + settings.translation_sigma**2)  # the floor
     normal = odometry_information(settings, np.eye(4), OdometryResult(pose=np.eye(4)), prev)
     assert np.allclose(np.linalg.inv(normal)[3:, 3:], np.eye(3) * settings.translation_sigma**2)
 
