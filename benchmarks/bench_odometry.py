@@ -29,7 +29,9 @@ def make_scans(n: int = 20, beams: int = 64, azimuths: int = 1024, seed: int = 0
                     azimuths=azimuths, index=i, noise=0.02, seed=i) for i in range(n)]
 
 
-def _kiss_direct(scans):
+# Each case builds its odometry outside the timed loop (loading the registry and constructing a
+# component are start-up costs, not per-scan ones) and returns the per-scan call.
+def _kiss_direct():
     from kiss_icp.config import KISSConfig
     from kiss_icp.kiss_icp import KissICP
 
@@ -37,31 +39,39 @@ def _kiss_direct(scans):
     config.data.deskew = False
     config.mapping.voxel_size = 1.0
     kiss = KissICP(config)
-    for s in scans:
-        kiss.register_frame(s.points.astype(np.float64), np.zeros(0))
+    return lambda s: kiss.register_frame(s.points.astype(np.float64), np.zeros(0))
 
 
 def _plugin(name):
-    def go(scans):
+    def build():
         from lcr_core.registry import load_registry
 
-        odom = load_registry().build("odometry", {"name": name})
-        for s in scans:
-            odom.register_frame(s)
-    return go
+        return load_registry().build("odometry", {"name": name}).register_frame
+    return build
 
 
-def run(scans=None, repeats: int = 5) -> dict:
-    scans = scans if scans is not None else make_scans()
-    cases = {"kiss-icp direct": _kiss_direct, "kiss_icp plugin": _plugin("kiss_icp"),
-             "aloam": _plugin("aloam"), "floam": _plugin("floam")}
+def run(scans=None, repeats: int = 5, dense: bool = True) -> dict:
+    """`dense`: also compare kiss_icp plugin and direct on 64 x 2048 scans (KITTI's density, about
+    120k points): the plugin's degeneracy costs about 2 ms a scan whatever the scan's size."""
+    out = _run(scans if scans is not None else make_scans(), repeats)
+    if dense:
+        out["dense_64x2048"] = _run(make_scans(azimuths=2048), repeats, kiss_only=True)
+    return out
+
+
+def _run(scans, repeats: int, kiss_only: bool = False) -> dict:
+    cases = {"kiss-icp direct": _kiss_direct, "kiss_icp plugin": _plugin("kiss_icp")}
+    if not kiss_only:
+        cases.update(aloam=_plugin("aloam"), floam=_plugin("floam"))
     out = {"scans": len(scans), "points_mean": float(np.mean([len(s) for s in scans]))}
     walls: dict[str, list[float]] = {name: [] for name in cases}
     cpus: dict[str, list[float]] = {name: [] for name in cases}
     for _ in range(repeats):  # interleaved, so a burst of load on the machine hits every case alike
-        for name, fn in cases.items():
+        for name, build in cases.items():
+            step = build()
             w0, c0 = time.perf_counter(), time.process_time()
-            fn(scans)
+            for scan in scans:
+                step(scan)
             walls[name].append((time.perf_counter() - w0) / len(scans))
             cpus[name].append((time.process_time() - c0) / len(scans))
     for name in cases:
