@@ -87,11 +87,10 @@ def run(frames: int | None = None, configs: tuple[str, ...] | None = None) -> di
             out = Path(tmp) / config
             out.mkdir()
             if config in LCRNET:  # relocalization at 2.5 Hz and loop closing at 1 Hz are the config's own rates
-                for threads in (1, 2):
-                    sub = out / f"threads{threads}"
+                for mode in ("sync", "threaded"):  # threaded: the paper's three concurrent threads
+                    sub = out / mode
                     sub.mkdir()
-                    result["configs"][f"{config}_torch{threads}"] = _one(
-                        config, frames, cache, sub, (f"retrieval.threads={threads}", f"registration.threads={threads}"))
+                    result["configs"][f"{config}_{mode}"] = _one(config, frames, cache, sub, (f"system.mode={mode}",))
             else:
                 result["configs"][config] = _one(config, frames, cache, out)
             print(config, json.dumps(result["configs"].get(config, {})), flush=True)

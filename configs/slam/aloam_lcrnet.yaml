@@ -20,3 +20,7 @@ relocalization:
 loop_closing:
   rho_s: 1.0            # loose: registration decides (SLAM_NOTES)
   min_score: 0.1
+  # Real time on a CPU: only the keyframes the 1 Hz loop-closing thread processes are described
+  # (LCR-Net ~0.2 s each) and enter the database; exclude_recent counts those (8 ~ 100 m here).
+  describe_every_keyframe: false
+  exclude_recent: 8

@@ -32,6 +32,7 @@ loop_closing:
   exclude_recent: 100
   top_k: 1
   rate_hz: 1.0
+  describe_every_keyframe: true
   min_score: 0.47                # `lcr calibrate aloam_sc_icp --presets sim-town-00,sim-tunnel-00`: precision 0.99
   max_degeneracy: 0.05
   initial_guess: none

@@ -69,9 +69,11 @@ class LoopCloser:
         return None
 
     def __call__(self, kf: Keyframe) -> list[LoopRecord]:
-        descriptor = self.kmap.describe(kf, self.retrieval)
         records: list[LoopRecord] = []
         due = self.settings.rate_hz <= 0 or kf.timestamp - self.last_time >= 1.0 / self.settings.rate_hz
+        if not due and not self.settings.describe_every_keyframe:
+            return records  # the database holds the keyframes this thread processed, at its rate
+        descriptor = self.kmap.describe(kf, self.retrieval)
         if due:
             self.last_time = kf.timestamp
             hits = self.retrieval.query(descriptor, k=self.settings.top_k,

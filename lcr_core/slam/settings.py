@@ -57,6 +57,10 @@ class LoopClosingSettings:
     exclude_recent: int = 100
     top_k: int = 1
     rate_hz: float = 1.0  # in sequence time; 0: every keyframe
+    # False: only the keyframes loop closing processes (at rate_hz) are described and enter the
+    # database, as the paper's 1 Hz thread does; a network's descriptor costs ~0.2 s on this CPU.
+    # exclude_recent then counts those keyframes.
+    describe_every_keyframe: bool = True
     min_score: float = 0.3  # registration reliability needed to accept
     max_degeneracy: float = 0.05  # reject loops whose aligned pair has lambda_min below this
     initial_guess: str = "none"  # none | estimate (the current pose-graph estimate)

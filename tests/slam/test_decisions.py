@@ -67,6 +67,16 @@ def test_loop_closing_decisions(distance, score, lam, registered, accepted):
     assert moved == accepted  # an accepted loop (1 -> 4 is only 0.5 m) pulls the graph
 
 
+def test_loop_closing_at_its_rate_can_describe_only_the_keyframes_it_processes():
+    kmap = _map(6)
+    retrieval = ScriptedRetrieval([RetrievalHit(key=0, distance=0.1)])
+    settings = LoopClosingSettings(rate_hz=0.5, describe_every_keyframe=False)
+    closer = LoopCloser(settings, retrieval, ScriptedRegistration(0.9), kmap)
+    for kf in kmap.keyframes:
+        closer(kf)
+    assert len(retrieval.queries) == 3 and retrieval.added == [0, 2, 4]
+
+
 def test_loop_closing_runs_at_its_rate_in_sequence_time():
     kmap = _map(6)
     retrieval = ScriptedRetrieval([RetrievalHit(key=0, distance=0.1)])
