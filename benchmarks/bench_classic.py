@@ -17,6 +17,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/_timing.py (a site package is named "benchmarks")
+from _timing import median_time  # noqa: E402
+
 from lcr_core import se3  # noqa: E402
 from lcr_core.types import Scan  # noqa: E402
 from plugins.backend.isam2 import ISAM2Backend  # noqa: E402
@@ -28,13 +31,6 @@ from plugins.retrieval.scan_context import ScanContext  # noqa: E402
 KITTI = ROOT.parent / "shared" / "data" / "kitti00_loops"
 
 
-def _timed(fn, repeat: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), out
 
 
 def _pairs() -> tuple[str, list[tuple[Scan, Scan, np.ndarray]]]:
@@ -61,7 +57,7 @@ def _pairs() -> tuple[str, list[tuple[Scan, Scan, np.ndarray]]]:
 
 def bench_scan_context(scans: list[Scan], keys: int) -> dict:
     sc = ScanContext()
-    describe, base = _timed(lambda: sc.describe(scans[0]), 20)
+    describe, base = median_time(lambda: sc.describe(scans[0]), 20)
     bases = [sc.describe(s) for s in scans]
     rng = np.random.default_rng(0)
     # A database of realistic descriptors: the real ones turned (column rolls) and perturbed.
@@ -88,7 +84,7 @@ def bench_registration(pairs) -> dict:
     for name, method in methods.items():
         times, ok = [], 0
         for source, target, truth in pairs:
-            dt, r = _timed(lambda m=method, s=source, t=target: m.register(s, t), 2)
+            dt, r = median_time(lambda m=method, s=source, t=target: m.register(s, t), 2)
             times.append(dt)
             ok += se3.rotation_error_deg(r.transform, truth) < 5 and se3.translation_error(r.transform, truth) < 2
         out[f"{name}_ms"] = statistics.median(times) * 1e3

@@ -26,6 +26,9 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/_timing.py (a site package is named "benchmarks")
+from _timing import median_time  # noqa: E402
+
 from lcr_core.lcrnet.model import LCRNet, ModelConfig  # noqa: E402
 from lcr_core.lcrnet.preprocess import calibrate_neighbor_limits  # noqa: E402
 from lcr_core.nn import kpconv_kernels  # noqa: E402
@@ -46,13 +49,6 @@ def _pair() -> tuple[str, np.ndarray, np.ndarray]:
     return "synthetic street", a, b
 
 
-def _median(fn, repeats: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeats):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), out
 
 
 def load_config(config: str) -> ModelConfig:
@@ -77,24 +73,24 @@ def run(config: str = "small", repeats: int = 3, threads: int | None = None, cal
     if calibrate:
         result["calibrated_neighbor_limits_80pct"] = calibrate_neighbor_limits([a, b], cfg.voxel_size, cfg.num_levels,
                                                                                cfg.radius_factor)
-    t_pyr, (pa, pb) = _median(lambda: (model.pyramid(a), model.pyramid(b)), repeats)
+    t_pyr, (pa, pb) = median_time(lambda: (model.pyramid(a), model.pyramid(b)), repeats)
     result["points"] = [[len(p) for p in pa.points], [len(p) for p in pb.points]]
     result["pyramid_s_per_scan"] = t_pyr / 2
-    t_enc, levels = _median(lambda: model.encoder(pa), repeats)
+    t_enc, levels = median_time(lambda: model.encoder(pa), repeats)
     result["kpconv_kernels"] = "numba" if kpconv_kernels.available() else "tensor (numba not installed)"
     fast, tensor = [], []
     for _ in range(repeats):  # alternating, so machine load hits both alike
-        fast.append(_median(lambda: model.encoder(pa), 1)[0])
+        fast.append(median_time(lambda: model.encoder(pa), 1)[0])
         with kpconv_kernels.disabled():
-            tensor.append(_median(lambda: model.encoder(pa), 1)[0])
+            tensor.append(median_time(lambda: model.encoder(pa), 1)[0])
     result["encoder_s_per_scan"] = statistics.median(fast)
     result["encoder_tensor_path_s_per_scan"] = statistics.median(tensor)
     result["encoder_compiled_speedup"] = statistics.median(tensor) / statistics.median(fast)
     result["pyramid_plus_encoder_s_per_scan"] = result["pyramid_s_per_scan"] + statistics.median(fast)
-    t_glob, _ = _median(lambda: model.global_head(levels[-1]), repeats)
-    t_dec, _ = _median(lambda: model.decoder(pa, levels), repeats)
-    t_describe, _ = _median(lambda: model.describe(pa), repeats)
-    t_encode_full, _ = _median(lambda: model.encode(pa), repeats)
+    t_glob, _ = median_time(lambda: model.global_head(levels[-1]), repeats)
+    t_dec, _ = median_time(lambda: model.decoder(pa, levels), repeats)
+    t_describe, _ = median_time(lambda: model.describe(pa), repeats)
+    t_encode_full, _ = median_time(lambda: model.encode(pa), repeats)
     fa, fb = model.encode(pa), model.encode(pb)
     blocks: dict[str, list[float]] = {}
     t_match = []

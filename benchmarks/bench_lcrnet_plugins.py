@@ -27,6 +27,9 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/_timing.py (a site package is named "benchmarks")
+from _timing import median_time  # noqa: E402
+
 from lcr_core.geometry import solvers  # noqa: E402
 from lcr_core.lcrnet import checkpoint as ckpt_mod  # noqa: E402
 from lcr_core.lcrnet.model import LCRNet, ModelConfig  # noqa: E402
@@ -40,13 +43,6 @@ KITTI = ROOT.parent / "shared" / "data" / "kitti00_loops"
 WEIGHTS = ROOT / "weights" / "lcrnet_sim.pt"
 
 
-def _median(fn, repeat: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), out
 
 
 def _scans() -> tuple[str, np.ndarray, np.ndarray]:
@@ -76,18 +72,18 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
     lgr = LCRNetLGR(checkpoint=checkpoint, cache_size=0)
     common.feature_cache(lgr.model, 0).size = 0  # no plugin before asked for a cache
     retrieval.describe(Scan(a))  # warm-up
-    describe, _ = _median(lambda: retrieval.describe(Scan(a)), repeat)
-    register, result = _median(lambda: lgr.register(Scan(a), Scan(b)), repeat)
+    describe, _ = median_time(lambda: retrieval.describe(Scan(a)), repeat)
+    register, result = median_time(lambda: lgr.register(Scan(a), Scan(b)), repeat)
     # In the SLAM both keyframes were encoded when they were described: what a candidate then costs.
     cached = LCRNetLGR(checkpoint=checkpoint, cache_size=4)
     sa, sb = Scan(a), Scan(b)
     cached.register(sa, sb)
-    again, _ = _median(lambda: cached.register(sa, sb), repeat)
+    again, _ = median_time(lambda: cached.register(sa, sb), repeat)
     fast, tensor = [], []
     for _ in range(repeat):  # alternating, so machine load hits both alike
-        fast.append(_median(lambda: retrieval.describe(Scan(a)), 1)[0])
+        fast.append(median_time(lambda: retrieval.describe(Scan(a)), 1)[0])
         with kpconv_kernels.disabled():
-            tensor.append(_median(lambda: retrieval.describe(Scan(a)), 1)[0])
+            tensor.append(median_time(lambda: retrieval.describe(Scan(a)), 1)[0])
     return {"kpconv_kernels": "numba" if kpconv_kernels.available() else "tensor (numba not installed)",
             "retrieval_mode_ms_per_scan": describe * 1e3, "registration_mode_ms_per_pair": register * 1e3,
             "registration_vs_retrieval_ratio": register / describe,
@@ -105,9 +101,9 @@ def bench_solvers(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int, it
         out = model.match(fa, fb, solve=False)
     args = out["corr_a"], out["corr_b"], out["corr_scores"], out["corr_patch"]
     cfg = model.config
-    lgr, _ = _median(lambda: solvers.lgr(*args, inlier_threshold=cfg.inlier_threshold,
+    lgr, _ = median_time(lambda: solvers.lgr(*args, inlier_threshold=cfg.inlier_threshold,
                                          refine_iters=cfg.refine_iters), repeat)
-    ransac, _ = _median(lambda: solvers.ransac(args[0], args[1], threshold=cfg.ransac_threshold,
+    ransac, _ = median_time(lambda: solvers.ransac(args[0], args[1], threshold=cfg.ransac_threshold,
                                                iterations=iterations), max(1, repeat // 2))
     return {"correspondences": len(args[0]), "lgr_ms": lgr * 1e3, "ransac_ms": ransac * 1e3,
             "ransac_iterations": iterations, "ransac_vs_lgr_ratio": ransac / lgr}
