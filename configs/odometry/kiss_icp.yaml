@@ -12,4 +12,9 @@ normal_neighbours: 7
 odometry_sigma: 0.05      # metres, a fully constrained axis of one relative motion
 weak_axis_sigma: 1.0      # metres added along the weak axis of a degenerate scan
 min_points: 50
-settings: {}              # any other kiss-icp setting: {data|mapping|registration|adaptive_threshold: {key: value}}
+# Any other kiss-icp setting: {data|mapping|registration|adaptive_threshold: {key: value}}.
+# initial_threshold (kiss-icp: 2 m) is the ICP kernel until the car has moved: a sequence that starts
+# at 14 m/s (sim-demo) lost 22 m in its first 25 frames at 2 m, 4 m at 5 m.
+settings:
+  adaptive_threshold:
+    initial_threshold: 5.0
