@@ -180,7 +180,7 @@ class SlamSystem:
         if prepared is None or prepared.index != scan.index:
             prepared = self.prepare(scan)
         start = time.perf_counter()
-        self.stats.seconds["preparation"] = self.stats.seconds.get("preparation", 0.0) + prepared.seconds
+        self.stats.seconds["preparation"] += prepared.seconds
         cleaned = fix_timestamp(prepared.cleaned, self._last_timestamp)
         if cleaned.scan is None:
             self.stats.skipped_scans += 1

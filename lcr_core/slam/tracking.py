@@ -70,8 +70,7 @@ def fix_timestamp(cleaned: CleanedScan, last_timestamp: float | None) -> Cleaned
         return cleaned
     scan, stamp = cleaned.scan, float(cleaned.scan.timestamp)
     if np.isfinite(stamp) and (last_timestamp is None or stamp > last_timestamp):
-        return cleaned if stamp == scan.timestamp else CleanedScan(Scan(scan.points, scan.intensity, stamp, scan.index),
-                                                                   cleaned.dropped, cleaned.reason)
+        return cleaned
     new = (last_timestamp or 0.0) + 1e-3
     reason = (cleaned.reason + "; " if cleaned.reason else "") + f"timestamp {scan.timestamp!r} not increasing"
     return CleanedScan(Scan(scan.points, scan.intensity, new, scan.index), cleaned.dropped, reason)

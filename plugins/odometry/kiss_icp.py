@@ -71,9 +71,7 @@ class KissICPOdometry:
         settings: dict | None = None,
     ) -> None:
         from kiss_icp.kiss_icp import KissICP
-        from kiss_icp.voxelization import voxel_down_sample
 
-        self._voxel_down_sample = voxel_down_sample
         merged: dict[str, dict] = {
             "data": {"max_range": max_range, "min_range": min_range, "deskew": deskew},
             "mapping": {"voxel_size": voxel_size, "max_points_per_voxel": max_points_per_voxel},
