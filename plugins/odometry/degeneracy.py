@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from plugins.odometry.linalg3 import covariances, eigvalsh3, eigvec3
+from plugins.odometry.pca_kernel import pca_normals_at
 
 
 @dataclass(frozen=True)
@@ -125,8 +126,8 @@ def normals_from_cloud(
     close = np.isfinite(dist[:, -1])
     normals = np.zeros((len(queries), 3))
     valid = np.zeros(len(queries), bool)
-    if close.any():
-        n, ok = pca_normals(cloud[idx[close]], planarity=planarity)
+    if close.any():  # pca_normals, compiled: the same numbers without numpy's per-call overhead
+        n, ok = pca_normals_at(np.ascontiguousarray(cloud, dtype=np.float64), idx[close], planarity, 0.05)
         normals[close] = n
         valid[close] = ok
     return normals, valid

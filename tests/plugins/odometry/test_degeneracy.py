@@ -114,3 +114,22 @@ def test_tunnel_keeps_the_last_well_constrained_velocity(name):
     deep = [r for r, xi in zip(results, x) if xi > 30.0]
     assert deep and all(r.degenerate for r in deep)
     assert abs(results[-1].pose[0, 3] - x[-1]) < 1.0, (results[-1].pose[0, 3], x[-1])
+
+
+def test_compiled_normals_equal_the_numpy_pca():
+    """pca_kernel (what normals_from_cloud runs) against the vectorised reference, pca_normals."""
+    from scipy.spatial import cKDTree
+
+    from plugins.odometry.degeneracy import pca_normals
+    from plugins.odometry.pca_kernel import pca_normals_at
+
+    rng = np.random.default_rng(4)
+    cloud = rng.normal(size=(600, 3)) * [8.0, 8.0, 0.2]  # a noisy ground plane ...
+    cloud[:200, 0] = rng.normal(size=200) * 0.01  # ... a wall ...
+    cloud[200:260] = np.outer(rng.uniform(-5, 5, 60), [0.3, 0.9, 0.1])  # ... and a line (not planar)
+    _, idx = cKDTree(cloud).query(cloud[::3], k=7)
+    expected, expected_ok = pca_normals(cloud[idx], planarity=0.2)
+    normals, ok = pca_normals_at(cloud, idx, 0.2, 0.05)
+    np.testing.assert_allclose(normals, expected, atol=1e-9)
+    np.testing.assert_array_equal(ok, expected_ok)
+    assert 0.3 < ok.mean() < 1.0  # both planar and non-planar neighbourhoods were tested
