@@ -23,7 +23,7 @@ from lcr_core.types import RegistrationResult, Scan
 from plugins import lcrnet_common as common
 from plugins.registration.verification import degeneracy, point_to_point_information
 
-SCORES = ("confidence", "inlier_ratio")
+SCORES = ("confidence", "inlier_ratio", "fitness")
 
 
 class _LCRNetRegistration:
@@ -33,7 +33,10 @@ class _LCRNetRegistration:
     solver = ""
 
     def _setup(self, checkpoint: str, device: str, threads: int, overlap_distance: float, normal_radius: float,
-               max_range: float | None, cache_size: int, score: str) -> None:
+               max_range: float | None, cache_size: int, score: str, icp_refine: list[float]) -> None:
+        self.icp_refine = [float(d) for d in icp_refine]
+        if any(not d > 0 for d in self.icp_refine):
+            raise ConfigError(f"{self.name}.icp_refine: correspondence distances must be > 0, got {list(icp_refine)}")
         if score not in SCORES:
             raise ConfigError(f"{self.name}.score={score!r}; choices: {', '.join(SCORES)}")
         self.score_kind = score
@@ -71,8 +74,25 @@ class _LCRNetRegistration:
             pts = entry.features.points.detach().double().cpu().numpy()
             pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
             pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=self.normal_radius, max_nn=30))
-            entry.extra.update(points=pts, tree=cKDTree(pts), normals=np.asarray(pcd.normals).copy())
+            entry.extra.update(points=pts, tree=cKDTree(pts), normals=np.asarray(pcd.normals).copy(), cloud=pcd)
         return entry.extra["points"], entry.extra["tree"], entry.extra["normals"]
+
+    def _refine(self, fa: common.ScanEntry, fb: common.ScanEntry, T: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Point-to-plane ICP from the network's pose, coarse to fine over `icp_refine` distances, on the
+        level-0 points. Kept only if it overlaps the target at least as well as the network's pose:
+        ICP from a wrong pose settles in a wrong minimum no better than where it started."""
+        self._geometry(fa), self._geometry(fb)
+        source, target = fa.extra["cloud"], fb.extra["cloud"]
+        method = o3d.pipelines.registration.TransformationEstimationPointToPlane()
+        criteria = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30)
+        refined = T
+        for distance in self.icp_refine:
+            refined = np.array(o3d.pipelines.registration.registration_icp(
+                source, target, distance, refined, method, criteria).transformation)
+        last = self.icp_refine[-1]
+        before = o3d.pipelines.registration.evaluate_registration(source, target, last, T).fitness
+        after = o3d.pipelines.registration.evaluate_registration(source, target, last, refined).fitness
+        return (refined, True) if after >= before else (T, False)
 
     def solve(self, corr_a: torch.Tensor, corr_b: torch.Tensor, scores: torch.Tensor, corr_patch: torch.Tensor
               ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -89,15 +109,20 @@ class _LCRNetRegistration:
         t_solve = time.perf_counter() - t_solve
         T = T_t.double().cpu().numpy()
         T = se3.make(se3.orthonormalize(T[:3, :3]), T[:3, 3])
+        refined = False
+        if self.icp_refine:
+            t_icp = time.perf_counter()
+            T, refined = self._refine(fa, fb, T)
+            out["timings"]["icp_refine"] = time.perf_counter() - t_icp
         n = len(out["corr_a"])
         inliers = int(mask.sum())
         confidence = solvers.reliability_score(out["corr_scores"], mask)
         ratio = inliers / n if n else 0.0
         extras = {"solver": self.solver, "confidence": confidence, "inlier_ratio": ratio,
                   "timings": {**out["timings"], "encode": t_encode, "solver": t_solve},
-                  "node_correspondences": int(len(out["node_corr"]))}
+                  "node_correspondences": int(len(out["node_corr"])), "icp_refined": refined}
         extras.update(self._assess(fa, fb, T))
-        score = confidence if self.score_kind == "confidence" else ratio
+        score = {"confidence": confidence, "inlier_ratio": ratio, "fitness": extras["aligned_score"]}[self.score_kind]
         return RegistrationResult(transform=T, score=float(np.clip(score, 0.0, 1.0)), correspondences=n,
                                   inliers=inliers, seconds=time.perf_counter() - start,
                                   min_eigenvalue=extras.pop("min_eigenvalue"), extras=extras)
@@ -109,8 +134,12 @@ class _LCRNetRegistration:
         dist, idx = tree.query(moved, distance_upper_bound=self.overlap_distance)
         hit = np.isfinite(dist)
         lam, weak = degeneracy(normals[idx[hit]]) if hit.any() else (0.0, np.array([1.0, 0.0, 0.0]))
-        return {"min_eigenvalue": lam, "weak_axis": weak, "fitness": float(hit.mean()) if len(hit) else 0.0,
-                "information": point_to_point_information(tgt[idx[hit]])}
+        fitness = float(hit.mean()) if len(hit) else 0.0
+        rmse = float(np.sqrt(np.mean(dist[hit] ** 2))) if hit.any() else float("inf")
+        # The classical plugins' score (verification.assess): overlap, discounted by the residual.
+        aligned = fitness * max(0.0, 1.0 - rmse / self.overlap_distance) if hit.any() else 0.0
+        return {"min_eigenvalue": lam, "weak_axis": weak, "fitness": fitness, "inlier_rmse": rmse,
+                "aligned_score": aligned, "information": point_to_point_information(tgt[idx[hit]])}
 
     # SLAM checkpoints pickle the components: the network is reloaded, not pickled.
     def __getstate__(self) -> dict:
@@ -127,7 +156,12 @@ class LCRNetLGR(_LCRNetRegistration):
     overlap_distance: metres within which aligned points count as overlapping (degeneracy, fitness).
     max_range: metres, points farther away horizontally are dropped before encoding (null: keep all).
     score: confidence (the paper's: mean assignment score of the final inliers) | inlier_ratio
-    (final inliers / correspondences).
+    (final inliers / correspondences) | fitness (the classical plugins' score: the share of
+    level-0 points within overlap_distance after alignment times 1 - their RMS distance /
+    overlap_distance).
+    icp_refine: correspondence distances (metres, coarse to fine) of a point-to-plane ICP polish of the
+    network's pose on the level-0 points; empty: none (the paper's LGR alone). The score stays the
+    network's.
     """
 
     solver = "lgr"
@@ -135,8 +169,10 @@ class LCRNetLGR(_LCRNetRegistration):
     def __init__(self, checkpoint: str = "weights/lcrnet_sim.pt", device: str = "cpu", threads: int = 1,
                  inlier_threshold: float | None = None, refine_iters: int | None = None,
                  min_patch_matches: int = 3, overlap_distance: float = 0.6, normal_radius: float = 1.0,
-                 max_range: float | None = None, score: str = "confidence", cache_size: int = 32) -> None:
-        self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score)
+                 max_range: float | None = None, score: str = "confidence", cache_size: int = 32,
+                 icp_refine: list[float] = []) -> None:  # noqa: B006 (a config default)
+        self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score,
+                    icp_refine)
         cfg = self._model.config
         self.inlier_threshold = float(cfg.inlier_threshold if inlier_threshold is None else inlier_threshold)
         self.refine_iters = int(cfg.refine_iters if refine_iters is None else refine_iters)
@@ -162,8 +198,10 @@ class LCRNetRANSAC(_LCRNetRegistration):
     def __init__(self, checkpoint: str = "weights/lcrnet_sim.pt", device: str = "cpu", threads: int = 1,
                  threshold: float | None = None, iterations: int | None = None, seed: int = 0,
                  overlap_distance: float = 0.6, normal_radius: float = 1.0, max_range: float | None = None,
-                 score: str = "confidence", cache_size: int = 32) -> None:
-        self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score)
+                 score: str = "confidence", cache_size: int = 32,
+                 icp_refine: list[float] = []) -> None:  # noqa: B006 (a config default)
+        self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score,
+                    icp_refine)
         cfg = self._model.config
         self.threshold = float(cfg.ransac_threshold if threshold is None else threshold)
         self.iterations = int(cfg.ransac_iterations if iterations is None else iterations)

@@ -32,23 +32,30 @@ def test_lcr_register_prints_the_contract_json(tiny_checkpoint, capsys):
     assert 0.0 <= out["score"] <= 1.0 and out["correspondences"] > 0 and out["seconds"] > 0
 
 
-# The shipped weights miss the target on one case by a hair (RRE 5.09 deg against 5 deg, RTE 1.63 m);
-# strict, so this turns red the day a better checkpoint registers it (then drop the marker).
-_MISSED = {("LCRNetLGR", 958)}
+# The shipped weights miss the target on one case by a hair with LGR alone (RRE 5.09 deg against
+# 5 deg, RTE 1.63 m); strict, so this turns red the day a better checkpoint registers it (then drop
+# the marker). With the ICP polish the SLAM configs use (icp_refine) it registers (RRE 0.4 deg).
+_MISSED = {("LCRNetLGR", 958, False)}
+_ICP = [1.0, 0.5]  # configs/slam/*lcrnet*.yaml: registration.icp_refine
 
 
 def _cases():
-    return [pytest.param(plugin, source, marks=pytest.mark.xfail(strict=True, reason="shipped weights: 67 deg "
-                                                                 "pair just outside RRE 5 deg (issue 6)"))
-            if (plugin.__name__, source) in _MISSED else pytest.param(plugin, source)
-            for plugin in (LCRNetLGR, LCRNetRANSAC) for source in (560, 26, 958)]
+    return [pytest.param(plugin, source, refine, marks=pytest.mark.xfail(
+                strict=True, reason="shipped weights, LGR alone: 67 deg pair just outside RRE 5 deg (issue 6)"))
+            if (plugin.__name__, source, refine) in _MISSED else pytest.param(plugin, source, refine)
+            for plugin, refine in ((LCRNetLGR, False), (LCRNetRANSAC, False), (LCRNetLGR, True))
+            for source in (560, 26, 958)]
 
 
 @pytest.mark.skipif(not WEIGHTS.exists(), reason=f"{WEIGHTS} does not exist yet (trained by `lcr train`)")
-@pytest.mark.parametrize("plugin, source", _cases())
-def test_trained_weights_register_the_kitti_loops(plugin, source):
-    reg = plugin(checkpoint=str(WEIGHTS), max_range=50.0)  # as in configs/registration/lcrnet_*.yaml
+@pytest.mark.parametrize("plugin, source, refine", _cases())
+def test_trained_weights_register_the_kitti_loops(plugin, source, refine):
+    # max_range as in configs/registration/lcrnet_*.yaml
+    reg = plugin(checkpoint=str(WEIGHTS), max_range=50.0, icp_refine=_ICP if refine else [])
     _, target, truth = next(p for p in kitti_loops.pairs() if p[0] == source)
     result = reg.register(kitti_loops.scan(source), kitti_loops.scan(target))
     rre, rte = se3.rotation_error_deg(result.transform, truth), se3.translation_error(result.transform, truth)
     assert rre < 5.0 and rte < 2.0, f"{source}->{target}: RRE {rre:.2f} deg, RTE {rte:.2f} m"
+    if refine:  # centimetres, against the ICP-refined ground truth (raw KITTI poses are ~0.5 m off)
+        exact = next(p[2] for p in kitti_loops.pairs("pairs_refined.txt") if p[0] == source)
+        assert se3.translation_error(result.transform, exact) < 0.1, source

@@ -96,4 +96,43 @@ def test_inlier_ratio_score(tiny_checkpoint, shifted):
     result = LCRNetLGR(checkpoint=tiny_checkpoint, score="inlier_ratio").register(source, target)
     assert result.score == pytest.approx(result.inliers / result.correspondences)
     with pytest.raises(ConfigError, match="score"):
-        LCRNetLGR(checkpoint=tiny_checkpoint, score="fitness")
+        LCRNetLGR(checkpoint=tiny_checkpoint, score="overlap")
+
+
+def test_fitness_score_rates_the_alignment_not_the_matches(tiny_checkpoint, shifted):
+    source, target, truth = shifted
+    reg = LCRNetLGR(checkpoint=tiny_checkpoint, score="fitness")
+    right = reg.register(source, target)
+    assert right.score == pytest.approx(right.extras["aligned_score"])
+    assert right.score > 0.7  # a shifted copy: every point overlaps; residuals are the voxel grids' offset
+    reg.solve = _solving_to(truth @ se3.make(se3.rot_z(np.radians(30.0)), [4.0, 0.0, 0.0]))
+    assert reg.register(source, target).score < 0.5 * right.score
+
+
+def _solving_to(transform: np.ndarray):
+    """A `solve` that returns a fixed pose, standing in for a network estimate of known error."""
+    def solve(corr_a, corr_b, scores, corr_patch):
+        return torch.as_tensor(transform), torch.ones(len(corr_a), dtype=torch.bool)
+    return solve
+
+
+def test_icp_refine_polishes_a_close_estimate_and_stays_local(tiny_checkpoint, shifted):
+    source, target, truth = shifted
+    close = truth @ se3.make(se3.rot_z(np.radians(2.0)), [0.3, -0.2, 0.0])
+    wrong = truth @ se3.make(se3.rot_z(np.radians(90.0)), [6.0, 0.0, 0.0])
+    reg = LCRNetLGR(checkpoint=tiny_checkpoint, icp_refine=[1.0, 0.5])
+    reg.solve = _solving_to(close)
+    result = reg.register(source, target)
+    assert result.extras["icp_refined"]
+    assert se3.translation_error(result.transform, truth) < 0.03
+    assert se3.rotation_error_deg(result.transform, truth) < 0.2
+    assert "icp_refine" in result.extras["timings"]
+    reg.solve = _solving_to(wrong)
+    result = reg.register(source, target)  # a polish, not a search: a wrong estimate stays wrong
+    assert se3.translation_error(result.transform, truth) > 3.0
+    assert se3.translation_error(result.transform, wrong) < 2.0
+    plain = LCRNetLGR(checkpoint=tiny_checkpoint)
+    plain.solve = _solving_to(close)
+    assert se3.translation_error(plain.register(source, target).transform, close) < 1e-6
+    with pytest.raises(ConfigError, match="icp_refine"):
+        LCRNetRANSAC(checkpoint=tiny_checkpoint, icp_refine=[1.0, 0.0])
