@@ -12,10 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from plugins.odometry.linalg3 import covariances, eigvalsh3, eigvec3
-from plugins.odometry.pca_kernel import pca_normals_at
+from plugins.odometry.pca_kernel import knn_in_radius, pca_normals_at
 
 
 @dataclass(frozen=True)
@@ -114,20 +113,19 @@ def normals_from_cloud(
     queries: np.ndarray,
     k: int = 10,
     radius: float = 2.0,
-    tree: cKDTree | None = None,
     planarity: float = 0.1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Surface normals at `queries` from their k nearest neighbours in `cloud` (all within `radius`);
-    returns (normals (M, 3), valid mask (M,))."""
+    returns (normals (M, 3), valid mask (M,)). Compiled: the neighbours of cKDTree.query(queries, k,
+    distance_upper_bound=radius) and pca_normals' numbers, without their per-call overheads."""
     if len(cloud) < k or len(queries) == 0:
         return np.zeros((len(queries), 3)), np.zeros(len(queries), bool)
-    tree = tree if tree is not None else cKDTree(cloud)
-    dist, idx = tree.query(queries, k=k, distance_upper_bound=radius)
-    close = np.isfinite(dist[:, -1])
+    cloud = np.ascontiguousarray(cloud, dtype=np.float64)
+    idx, close = knn_in_radius(cloud, np.ascontiguousarray(queries, dtype=np.float64), k, float(radius))
     normals = np.zeros((len(queries), 3))
     valid = np.zeros(len(queries), bool)
-    if close.any():  # pca_normals, compiled: the same numbers without numpy's per-call overhead
-        n, ok = pca_normals_at(np.ascontiguousarray(cloud, dtype=np.float64), idx[close], planarity, 0.05)
+    if close.any():
+        n, ok = pca_normals_at(cloud, idx[close], planarity, 0.05)
         normals[close] = n
         valid[close] = ok
     return normals, valid

@@ -17,7 +17,6 @@ from the azimuth, and kiss-icp gets no timestamps at all unless they are finite 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from lcr_core.errors import ConfigError
 from lcr_core.types import OdometryResult, Scan
@@ -165,8 +164,7 @@ class KissICPOdometry:
         on sim-tunnel-00, 97 % on sim-demo); 10 neighbours flagged open streets."""
         stride = max(1, -(-len(source) // self.rows))
         queries = source[::stride]
-        normals, ok = normals_from_cloud(source, queries, k=self.k, radius=3.0 * self.voxel, planarity=0.2,
-                                         tree=cKDTree(source, balanced_tree=False, compact_nodes=False))
+        normals, ok = normals_from_cloud(source, queries, k=self.k, radius=3.0 * self.voxel, planarity=0.2)
         return assess(queries[ok], normals[ok], self.threshold)
 
     def _coast(self) -> OdometryResult:

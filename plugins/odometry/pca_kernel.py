@@ -70,3 +70,73 @@ def pca_normals_at(cloud, idx, planarity, min_spread):  # pragma: no cover - com
     for i in range(m):
         ok[i] = _normal(cloud, idx[i], planarity, min_spread * min_spread, normals[i])
     return normals, ok
+
+
+@numba.njit(cache=True, nogil=True)
+def knn_in_radius(cloud, queries, k, radius):  # pragma: no cover - compiled
+    """Indices (M, k) of the k nearest points of `cloud` to each query, nearest first (ties by lower
+    index), padded with len(cloud), and whether all k lie within `radius` (strictly, in squared
+    distance, as scipy's distance_upper_bound): cKDTree.query(queries, k, distance_upper_bound=radius)
+    without the tree. Cells of side >= `radius` hold the points (a counting sort into a dense table),
+    so a query looks at the 27 cells around its own."""
+    m, n = queries.shape[0], cloud.shape[0]
+    idx = np.full((m, k), n, np.int64)
+    full = np.zeros(m, np.bool_)
+    if n == 0 or m == 0:
+        return idx, full
+    lo = np.empty(3)
+    span = np.empty(3)
+    for d in range(3):
+        lo[d] = min(cloud[:, d].min(), queries[:, d].min())
+        span[d] = max(cloud[:, d].max(), queries[:, d].max()) - lo[d]
+    cell = radius  # cells at least `radius` wide: the 27 around a query's cover its ball
+    dims = np.empty(3, np.int64)
+    while True:  # one empty cell of margin on each side, so the 27 never leave the table
+        for d in range(3):
+            dims[d] = int(span[d] / cell) + 3
+        cells = dims[0] * dims[1] * dims[2]
+        if cells <= 8 * (n + m) + 1_000_000:  # a sparse cloud in a huge box: fewer, larger cells
+            break
+        cell *= 2.0
+    for d in range(3):
+        lo[d] -= cell
+    keys = np.empty(n, np.int64)
+    for i in range(n):
+        keys[i] = ((int((cloud[i, 0] - lo[0]) / cell) * dims[1] + int((cloud[i, 1] - lo[1]) / cell)) * dims[2]
+                   + int((cloud[i, 2] - lo[2]) / cell))
+    start = np.zeros(cells + 1, np.int64)
+    for i in range(n):
+        start[keys[i] + 1] += 1
+    for c in range(cells):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for i in range(n):  # in index order within a cell
+        members[fill[keys[i]]] = i
+        fill[keys[i]] += 1
+    r2 = radius * radius
+    best_d = np.empty(k)
+    for q in range(m):
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        cx, cy, cz = int((x - lo[0]) / cell), int((y - lo[1]) / cell), int((z - lo[2]) / cell)
+        found = 0
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                base = ((cx + dx) * dims[1] + cy + dy) * dims[2] + cz
+                for j in range(start[base - 1], start[base + 2]):  # the three cells along z are contiguous
+                    i = members[j]
+                    ex, ey, ez = cloud[i, 0] - x, cloud[i, 1] - y, cloud[i, 2] - z
+                    d2 = ex * ex + ey * ey + ez * ez
+                    if d2 >= r2 or (found == k and (d2 > best_d[k - 1] or (d2 == best_d[k - 1] and i > idx[q, k - 1]))):
+                        continue
+                    pos = found if found < k else k - 1
+                    while pos > 0 and (best_d[pos - 1] > d2 or (best_d[pos - 1] == d2 and idx[q, pos - 1] > i)):
+                        best_d[pos] = best_d[pos - 1]
+                        idx[q, pos] = idx[q, pos - 1]
+                        pos -= 1
+                    best_d[pos] = d2
+                    idx[q, pos] = i
+                    if found < k:
+                        found += 1
+        full[q] = found == k
+    return idx, full

@@ -133,3 +133,20 @@ def test_compiled_normals_equal_the_numpy_pca():
     np.testing.assert_allclose(normals, expected, atol=1e-9)
     np.testing.assert_array_equal(ok, expected_ok)
     assert 0.3 < ok.mean() < 1.0  # both planar and non-planar neighbourhoods were tested
+
+
+@pytest.mark.parametrize("spread", [1.0, 5000.0])  # a kiss-icp cloud; one in a box too big for fine cells
+def test_compiled_neighbours_equal_the_kd_tree(spread):
+    from scipy.spatial import cKDTree
+
+    from plugins.odometry.pca_kernel import knn_in_radius
+
+    rng = np.random.default_rng(5)
+    cloud = np.concatenate([rng.uniform(-10, 10, (900, 3)) * [1.0, 1.0, 0.1],
+                            rng.uniform(-10, 10, (20, 3)) * spread])
+    queries = np.concatenate([cloud[::3], rng.uniform(-12, 12, (30, 3))])  # some off the cloud
+    dist, expected = cKDTree(cloud).query(queries, k=7, distance_upper_bound=1.2)
+    idx, full = knn_in_radius(cloud, queries, 7, 1.2)
+    np.testing.assert_array_equal(full, np.isfinite(dist[:, -1]))
+    np.testing.assert_array_equal(idx[full], expected[full])
+    assert 0.2 < full.mean() < 0.9
