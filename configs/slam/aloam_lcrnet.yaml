@@ -1,25 +1,33 @@
 # The paper's system: A-LOAM front-end, LCR-Net relocalization of degenerated keyframes and LCR-Net
 # loop closing (NetVLAD retrieval, registration with LGR), iSAM2 back-end.
-# Thresholds: rho_s on squared L2 descriptor distances (unit descriptors: 0..4), rho_r / min_score
-# on the mean assignment score of the final correspondences. The scores of the sim weights are
-# small (right registrations ~0.08-0.13): `lcr calibrate aloam_lcrnet dataset.preset=sim-tunnel-00
-# --spacing 8 --exclude-recent 25 --max-pairs 40` gave rho_r = 0.0985 (precision 1.0, recall 0.21,
-# with the 0.05 degeneracy check) and rho_s = 0.068 at the best F1 (0.61) for the shipped weights
-# (k-means-initialised global head); rerun it when the weights change. In the tunnel true and false
-# hits overlap in descriptor distance, so rho_s stays loose on purpose and registration decides.
+# Registration: LGR's pose polished by point-to-plane ICP on the network's level-0 points
+# (icp_refine: loop edges 28 -> 5 mm median error on sim-demo), scored like the classical plugins
+# (score: fitness). The paper's score, the mean assignment score, does not separate right from wrong
+# registrations for the sim weights (right ~0.06-0.13, wrong up to 0.12); `score: confidence` brings it back.
+# Thresholds from `lcr calibrate --presets sim-town-00,sim-suburb-00,sim-tunnel-00 --spacing 8
+# --max-pairs 40 --exclude-recent 25 aloam_lcrnet dataset.azimuths=1024` (training sequences):
+#   loop closing: min_score 0.4072 at precision 1.0, recall 0.84 (120 pairs, 56 right);
+#   relocalization (--stage relocalization --max-degeneracy 0.05): rho_r 0.3675 at precision 1.0,
+#   recall 0.91 (120 pairs, 78 right, 28 degenerate ones rejected).
+# rho_s (squared L2 on unit descriptors, 0..4) printed 0.045 at the best F1 (0.51): kept loose on
+# purpose, registration decides (SLAM_NOTES). Rerun the calibration when the weights change.
 defaults:
   - base
   - odometry: aloam
   - retrieval: lcrnet
   - registration: lcrnet_lgr
 output_dir: outputs/aloam_lcrnet
+registration:
+  icp_refine: [1.0, 0.5]
+  score: fitness
 relocalization:
   enabled: true
-  rho_r: 0.1
+  rho_r: 0.37
   rho_s: 0.8            # loose: the registration score decides
+  max_degeneracy: 0.05  # as loop closing: a tunnel's slide fits any offset along it
 loop_closing:
   rho_s: 1.0            # loose: registration decides (SLAM_NOTES)
-  min_score: 0.1
+  min_score: 0.41
   # Real time on a CPU: only the keyframes the 1 Hz loop-closing thread processes are described
   # (LCR-Net ~0.2 s each) and enter the database; exclude_recent counts those (8 ~ 100 m here).
   describe_every_keyframe: false

@@ -9,5 +9,9 @@ defaults:
 output_dir: outputs/aloam_reloc_lcrnet_lc_sc_icp
 relocalization:
   enabled: true
-  rho_r: 0.1            # LCR-Net's score scale (see aloam_lcrnet.yaml)
+  rho_r: 0.37           # LCR-Net registered as in aloam_lcrnet.yaml (ICP polish, fitness score)
   rho_s: 0.8
+  max_degeneracy: 0.05
+  registration:
+    icp_refine: [1.0, 0.5]
+    score: fitness

@@ -91,4 +91,8 @@ def test_relocalization_ablation_short_run(tiny_checkpoint, sim_cache, tmp_path)
     assert 0 < summary["degenerated_keyframes"] < summary["keyframes"]
     rows = list(csv.DictReader((tmp_path / "relocalizations.csv").open()))
     assert len(rows) == summary["relocalization_attempts"] > 0
-    assert all(r["method"] == "recent" and 0.0 <= float(r["score"]) <= 1.0 for r in rows)
+    assert all(0.0 <= float(r["score"]) <= 1.0 for r in rows)
+    first = {}
+    for r in rows:  # the latest well-constrained keyframe first; retrieval only after it failed
+        first.setdefault(r["keyframe"], r["method"])
+    assert set(first.values()) == {"recent"} and {r["method"] for r in rows} <= {"recent", "retrieval"}
