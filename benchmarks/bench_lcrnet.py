@@ -5,17 +5,25 @@ Run: .venv/bin/python benchmarks/bench_lcrnet.py [--config small] [--repeats 3]
 Uses two real KITTI scans from ../shared/data/kitti00_loops when present (0.3 m voxels, 14.5-17.9k
 points), else a dense synthetic street pair. Weights are random: this measures cost, not accuracy.
 
-The per-keyframe stage (pyramid + KPEncoder) is also timed with KPConv on its tensor path
-(`kpconv_kernels.disabled()`, the code before issue 8's compiled kernels), alternating with the
-default path in the same process, so `encoder_compiled_speedup` compares like with like.
+The per-keyframe stage (pyramid + KPEncoder) is also timed on the paths before issue 8's compiled
+kernels (`kpconv_kernels.disabled()`: torch grid subsampling, scipy KD-tree neighbours, KPConv in
+tensors), alternating with the default path in the same process, so `encoder_compiled_speedup` and
+`keyframe_stages` compare like with like. `keyframe_stages` splits the stage (subsampling,
+neighbour search, encoder, global head) in CPU time (time.process_time: what the stage takes from
+the two cores the SLAM shares) and wall time, one torch thread. `numba_first_call_s`: what the
+compiled kernels cost on first use in a fresh process, with an empty kernel cache (compilation)
+and with the cache in __pycache__ (loading).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -30,8 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/_timing.p
 from _timing import median_time  # noqa: E402
 
 from lcr_core.lcrnet.model import LCRNet, ModelConfig  # noqa: E402
-from lcr_core.lcrnet.preprocess import calibrate_neighbor_limits  # noqa: E402
-from lcr_core.nn import kpconv_kernels  # noqa: E402
+from lcr_core.lcrnet.preprocess import Pyramid, calibrate_neighbor_limits, level_voxel_sizes, voxelize  # noqa: E402
+from lcr_core.nn import grid_search, kpconv_kernels  # noqa: E402
 
 KITTI = ROOT.parent / "shared" / "data" / "kitti00_loops"
 
@@ -58,8 +66,108 @@ def load_config(config: str) -> ModelConfig:
     return ModelConfig.from_dict(yaml.safe_load(path.read_text()))
 
 
+def _stages_once(model: LCRNet, points: np.ndarray) -> dict[str, tuple[float, float]]:
+    """(CPU s, wall s) of each part of `model.describe(model.pyramid(points))`, as build_pyramid and
+    the model run them."""
+    cfg = model.config
+    clock = lambda: (time.process_time(), time.perf_counter())  # noqa: E731
+    marks = [clock()]
+    voxels = level_voxel_sizes(cfg.voxel_size, cfg.num_levels)
+    pts, lens = voxelize([points], cfg.voxel_size)
+    levels, lengths = [pts], [lens]
+    for voxel in voxels[1:]:
+        pts, lens = grid_search.grid_subsample(pts, lens, voxel)
+        levels.append(pts)
+        lengths.append(lens)
+    marks.append(clock())
+    neighbors, subsampling = [], []
+    for level in range(cfg.num_levels):
+        sets = [(levels[level], lengths[level])]
+        if level < cfg.num_levels - 1:
+            sets.append((levels[level + 1], lengths[level + 1]))
+        found = grid_search.radius_neighbors_many(sets, levels[level], lengths[level],
+                                                  voxels[level] * cfg.radius_factor, cfg.neighbor_limits[level])
+        neighbors.append(found[0])
+        subsampling.extend(found[1:])
+    marks.append(clock())
+    pyramid = Pyramid(levels, lengths, neighbors, subsampling, None, torch.ones(len(levels[0]), 1))
+    feats = model.encoder(pyramid)
+    marks.append(clock())
+    model.global_head(feats[-1])
+    marks.append(clock())
+    names = ("subsampling", "neighbours", "encoder", "global_head")
+    return {name: (b[0] - a[0], b[1] - a[1]) for name, a, b in zip(names, marks, marks[1:])}
+
+
 @torch.no_grad()
-def run(config: str = "small", repeats: int = 3, threads: int | None = None, calibrate: bool = True) -> dict:
+def keyframe_stages(model: LCRNet, points: np.ndarray, repeats: int) -> dict:
+    """Median ms per stage, CPU and wall, on the compiled and the pre-issue-8 paths, alternating;
+    one torch thread, as the SLAM's LCR-Net plugins run (two threads on a loaded 2-core machine
+    spin-wait: CPU time several times the work)."""
+    runs: dict[str, list[dict]] = {"compiled": [], "before_issue_8": []}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _stages_once(model, points)
+        with kpconv_kernels.disabled():
+            _stages_once(model, points)
+        for _ in range(repeats):
+            runs["compiled"].append(_stages_once(model, points))
+            with kpconv_kernels.disabled():
+                runs["before_issue_8"].append(_stages_once(model, points))
+    finally:
+        torch.set_num_threads(threads)
+    out: dict = {}
+    for path, samples in runs.items():
+        stages = {name: {"cpu_ms": statistics.median(s[name][0] for s in samples) * 1e3,
+                         "wall_ms": statistics.median(s[name][1] for s in samples) * 1e3}
+                  for name in samples[0]}
+        stages["total"] = {kind: statistics.median(sum(s[n][i] for n in s) for s in samples) * 1e3
+                           for i, kind in enumerate(("cpu_ms", "wall_ms"))}
+        out[path] = stages
+    out["speedup_cpu"] = out["before_issue_8"]["total"]["cpu_ms"] / out["compiled"]["total"]["cpu_ms"]
+    return out
+
+
+_FIRST_CALL = """
+import sys, time
+sys.path.insert(0, {root!r})
+t = time.perf_counter()
+import numpy as np, torch
+from lcr_core.lcrnet.model import LCRNet, ModelConfig
+torch.set_num_threads(1)
+model = LCRNet(ModelConfig(widths=[8, 16, 16, 16], neighbor_limits=[8, 8, 8, 8], groups=4)).eval()
+points = np.random.default_rng(0).uniform(-10, 10, (3000, 3)).astype(np.float32)
+ready = time.perf_counter()
+with torch.no_grad():
+    model.describe(model.pyramid(points))
+    first = time.perf_counter()
+    model.describe(model.pyramid(points))
+    second = time.perf_counter()
+print((first - ready) - (second - first))
+"""
+
+
+def numba_first_call() -> dict:
+    """Seconds the first encode spends on the compiled kernels, beyond a warm call: in a fresh
+    process with an empty cache directory (compiling) and with the repository's cache (loading)."""
+    if not kpconv_kernels.available():
+        return {"kernels": "numba not installed"}
+    out = {}
+    code = _FIRST_CALL.format(root=str(ROOT))
+    with tempfile.TemporaryDirectory() as cache:
+        for name, env in (("compile_empty_cache", {"NUMBA_CACHE_DIR": cache}), ("load_cached", {})):
+            if name == "load_cached":  # the cache as a checkout fills it on first use
+                subprocess.run([sys.executable, "-c", code], env=dict(os.environ), capture_output=True, check=True)
+            proc = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, **env), capture_output=True,
+                                  text=True, check=True)
+            out[name] = float(proc.stdout.strip().splitlines()[-1])
+    return out
+
+
+@torch.no_grad()
+def run(config: str = "small", repeats: int = 3, threads: int | None = None, calibrate: bool = True,
+        first_call: bool = True) -> dict:
     if threads:
         torch.set_num_threads(threads)
     cfg = load_config(config)
@@ -87,6 +195,9 @@ def run(config: str = "small", repeats: int = 3, threads: int | None = None, cal
     result["encoder_tensor_path_s_per_scan"] = statistics.median(tensor)
     result["encoder_compiled_speedup"] = statistics.median(tensor) / statistics.median(fast)
     result["pyramid_plus_encoder_s_per_scan"] = result["pyramid_s_per_scan"] + statistics.median(fast)
+    result["keyframe_stages"] = keyframe_stages(model, a, max(repeats, 3))
+    if first_call:
+        result["numba_first_call_s"] = numba_first_call()
     t_glob, _ = median_time(lambda: model.global_head(levels[-1]), repeats)
     t_dec, _ = median_time(lambda: model.decoder(pa, levels), repeats)
     t_describe, _ = median_time(lambda: model.describe(pa), repeats)

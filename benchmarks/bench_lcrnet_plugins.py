@@ -5,8 +5,10 @@ FAISS key index (flat vs. numpy brute force at 5k and 1M keys, IVF / HNSW recall
 Run: .venv/bin/python benchmarks/bench_lcrnet_plugins.py [--model small] [--large 1000000]
 Weights: weights/lcrnet_sim.pt when it exists, else a randomly initialised `--model` (cost only).
 Scans: two real KITTI scans from ../shared/data/kitti00_loops when present, else synthetic ones.
-Retrieval mode is also timed with KPConv on its tensor path (`kpconv_kernels.disabled()`: no
-compiled kernels), alternating with the default path in one process.
+Retrieval mode is also timed on the paths before issue 8's compiled kernels
+(`kpconv_kernels.disabled()`: torch grid subsampling, scipy KD-tree neighbours, KPConv in tensors),
+alternating with the default path in one process; `retrieval_mode_cpu_ms_per_scan` is the CPU time
+(time.process_time) of the same calls: what a keyframe takes from the cores the SLAM shares.
 """
 
 from __future__ import annotations
@@ -79,13 +81,20 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
     sa, sb = Scan(a), Scan(b)
     cached.register(sa, sb)
     again, _ = median_time(lambda: cached.register(sa, sb), repeat)
-    fast, tensor = [], []
+    fast, tensor, fast_cpu, tensor_cpu = [], [], [], []
     for _ in range(repeat):  # alternating, so machine load hits both alike
+        cpu = time.process_time()
         fast.append(median_time(lambda: retrieval.describe(Scan(a)), 1)[0])
+        fast_cpu.append(time.process_time() - cpu)
         with kpconv_kernels.disabled():
+            cpu = time.process_time()
             tensor.append(median_time(lambda: retrieval.describe(Scan(a)), 1)[0])
+            tensor_cpu.append(time.process_time() - cpu)
     return {"kpconv_kernels": "numba" if kpconv_kernels.available() else "tensor (numba not installed)",
-            "retrieval_mode_ms_per_scan": describe * 1e3, "registration_mode_ms_per_pair": register * 1e3,
+            "retrieval_mode_ms_per_scan": describe * 1e3,
+            "retrieval_mode_cpu_ms_per_scan": statistics.median(fast_cpu) * 1e3,
+            "retrieval_mode_tensor_path_cpu_ms_per_scan": statistics.median(tensor_cpu) * 1e3,
+            "registration_mode_ms_per_pair": register * 1e3,
             "registration_vs_retrieval_ratio": register / describe,
             "retrieval_mode_tensor_path_ms_per_scan": statistics.median(tensor) * 1e3,
             "retrieval_mode_compiled_speedup": statistics.median(tensor) / statistics.median(fast),

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from lcr_core.errors import DataError
-from lcr_core.nn import ops
+from lcr_core.nn import grid_search, ops
 
 Tensor = torch.Tensor
 
@@ -61,7 +61,7 @@ def _as_points(cloud) -> np.ndarray:
 def voxelize(clouds: list, voxel_size: float) -> tuple[Tensor, Tensor]:
     """Stack the clouds and replace each by its voxel barycentres at `voxel_size`."""
     points, lengths = ops.stack_clouds([_as_points(c) for c in clouds])
-    return ops.grid_subsample(points, lengths, voxel_size)
+    return grid_search.grid_subsample(points, lengths, voxel_size)
 
 
 def _upsampling(points: list[Tensor], lengths: list[Tensor]) -> list[Tensor]:
@@ -83,15 +83,16 @@ def build_pyramid(clouds: list, voxel_size: float = 0.3, num_levels: int = 4,
     pts, lens = voxelize(clouds, voxel_size)
     for level in range(num_levels):
         if level > 0:
-            pts, lens = ops.grid_subsample(pts, lens, voxels[level])
+            pts, lens = grid_search.grid_subsample(pts, lens, voxels[level])
         points.append(pts)
         lengths.append(lens)
     neighbors, subsampling = [], []
     for level in range(num_levels):
-        # Both neighbourhoods of a level search its points with one radius and limit: one KD-tree.
+        # Both neighbourhoods of a level search its points with one radius and limit: one cell grid
+        # (or KD-tree without the compiled kernels).
         p, n = points[level], lengths[level]
         sets = [(p, n)] + ([(points[level + 1], lengths[level + 1])] if level < num_levels - 1 else [])
-        found = ops.radius_neighbors_many(sets, p, n, voxels[level] * radius_factor, limits[level])
+        found = grid_search.radius_neighbors_many(sets, p, n, voxels[level] * radius_factor, limits[level])
         neighbors.append(found[0])
         subsampling.extend(found[1:])
     up = _upsampling(points, lengths) if upsampling else None
@@ -110,6 +111,6 @@ def calibrate_neighbor_limits(clouds: list, voxel_size: float = 0.3, num_levels:
         pts, lens = voxelize([cloud], voxel_size)
         for level in range(num_levels):
             if level > 0:
-                pts, lens = ops.grid_subsample(pts, lens, voxels[level])
+                pts, lens = grid_search.grid_subsample(pts, lens, voxels[level])
             counts[level].append(ops.neighbor_counts(pts, pts, lens, lens, voxels[level] * radius_factor))
     return [max(1, int(np.ceil(np.percentile(np.concatenate(c), percentile)))) for c in counts]

@@ -16,18 +16,27 @@ Tensor = torch.Tensor
 
 # Shadow neighbours sit this far away, so their influence on every kernel point is exactly zero.
 _FAR = 1.0e6
+_NO_RESIDUAL = np.zeros((0, 0), dtype=np.float32)  # the compiled GroupNorm's "no residual"
 
 
 @dataclass
 class Influence:
-    """A neighbourhood's kernel influence from the compiled kernel: kernel-point-major (K, M * H),
-    and its non-zero entries per query (row pointers, support index, kernel point, weight) that the
-    compiled aggregation reads."""
+    """A neighbourhood's kernel influence from the compiled kernels: its non-zero entries per query
+    (row pointers, support index, kernel point, weight), what the compiled aggregation reads.
+    The dense form is computed only if asked for (`dense`, `kernel_major`: tests, the tensor fallback)."""
 
-    kernel_major: Tensor
-    sparse: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    sparse: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # row pointers (M + 1,), n, k, w
     shape: tuple[int, int]  # (M, H)
-    count: Tensor | None = None  # (M, 1) real neighbours per query (at least 1), set on first use
+    inputs: tuple  # (q, s, neighbours, kernel points, sigma) as the kernels take them
+    count: Tensor | None = None  # (M, 1) real neighbours per query (at least 1)
+    _kernel_major: Tensor | None = None
+
+    @property
+    def kernel_major(self) -> Tensor:
+        """(K, M * H), kernel-point-major."""
+        if self._kernel_major is None:
+            self._kernel_major = torch.from_numpy(kernels.influence(*self.inputs))
+        return self._kernel_major
 
     @property
     def dense(self) -> Tensor:
@@ -77,7 +86,7 @@ class KPConv(nn.Module):
         same neighbourhood, radius and sigma share it (the kernel layout is fixed), so callers may
         compute it once and pass it to each (or `prepare` it: the same, plus its sparse form)."""
         kp = self.kernel_points
-        if _compiled(q_points, s_points, kp):
+        if self._sparse(q_points, s_points):
             return self.prepare(q_points, s_points, neighbors).dense
         rel = gather_padded(s_points, neighbors, _FAR) - q_points[:, None, :]  # (M, H, 3)
         # |rel - kp|^2 expanded, so no (M, H, K, 3) tensor is materialised.
@@ -88,14 +97,18 @@ class KPConv(nn.Module):
         d2 = torch.matmul(rel, kp.T).mul_(-2.0).add_((rel * rel).sum(-1, keepdim=True)).add_((kp * kp).sum(-1))
         return d2.clamp_(min=1e-12).sqrt_().mul_(-1.0 / self.sigma).add_(1.0).clamp_(min=0.0)
 
+    def _sparse(self, q_points: Tensor, s_points: Tensor) -> bool:
+        """Whether the compiled sparse influence runs (it takes up to 16 kernel points)."""
+        return len(self.kernel_points) <= 16 and _compiled(q_points, s_points, self.kernel_points)
+
     def prepare(self, q_points: Tensor, s_points: Tensor, neighbors: Tensor) -> Tensor | Influence:
         """The influence to share between convolutions of one neighbourhood: with the compiled
-        kernels an `Influence` (dense and sparse form, computed in one pass), else the tensor."""
-        if not _compiled(q_points, s_points, self.kernel_points):
+        kernels an `Influence` (its non-zero entries, computed in one pass), else the tensor."""
+        if not self._sparse(q_points, s_points):
             return self.influence(q_points, s_points, neighbors)
-        km, *sparse = kernels.influence(_np(q_points), _np(s_points), _np(neighbors), _np(self.kernel_points),
-                                        float(self.sigma))
-        return Influence(torch.from_numpy(km), tuple(sparse), tuple(neighbors.shape))
+        inputs = (_np(q_points), _np(s_points), _np(neighbors), _np(self.kernel_points), float(self.sigma))
+        *sparse, real = kernels.sparse_influence(*inputs, kernels.weight_bound(inputs[-1]), kernels.LOWEST_BIT)
+        return Influence(tuple(sparse), tuple(neighbors.shape), inputs, torch.from_numpy(real))
 
     def forward(self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbors: Tensor,
                 influence: Tensor | Influence | None = None) -> Tensor:
@@ -136,16 +149,19 @@ class GroupNorm(nn.Module):
             return self.norm.bias.expand_as(x) + 0.0 * x
         return self.norm(x.T.unsqueeze(0)).squeeze(0).T
 
-    def fused(self, x: Tensor, act: nn.Module) -> Tensor:
-        """act(self(x)) for act = LeakyReLU or Identity, in one compiled kernel when it may run."""
+    def fused(self, x: Tensor, act: nn.Module, residual: Tensor | None = None) -> Tensor:
+        """act(self(x)) (act(self(x) + residual) with a residual) for act = LeakyReLU or Identity,
+        in one compiled kernel when it may run."""
         norm = self.norm
         if norm.affine and len(x) * (x.shape[1] // norm.num_groups) > 1 and \
-                isinstance(act, nn.LeakyReLU | nn.Identity) and _compiled(x, norm.weight, norm.bias):
+                isinstance(act, nn.LeakyReLU | nn.Identity) and _compiled(x, norm.weight, norm.bias) and \
+                (residual is None or (residual.shape == x.shape and _compiled(residual))):
             leaky = isinstance(act, nn.LeakyReLU)
             return torch.from_numpy(kernels.group_norm(
                 _np(x), norm.num_groups, _np(norm.weight), _np(norm.bias), float(norm.eps),
-                float(act.negative_slope) if leaky else 0.0, leaky))
-        return act(self(x))
+                float(act.negative_slope) if leaky else 0.0, leaky,
+                _NO_RESIDUAL if residual is None else _np(residual)))
+        return act(self(x)) if residual is None else act(self(x) + residual)
 
 
 class UnaryBlock(nn.Module):
@@ -159,6 +175,12 @@ class UnaryBlock(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         return self.norm.fused(self.linear(x), self.act)
+
+    def plus(self, x: Tensor, residual: Tensor, act: nn.Module) -> Tensor:
+        """act(self(x) + residual), fused into the GroupNorm pass for a block without activation."""
+        if isinstance(self.act, nn.Identity):
+            return self.norm.fused(self.linear(x), act, residual)
+        return act(self(x) + residual)
 
 
 class ConvBlock(nn.Module):
@@ -192,11 +214,15 @@ class ResidualBlock(nn.Module):
     def influence(self, q_points: Tensor, s_points: Tensor, neighbors: Tensor) -> Tensor:
         return self.conv.conv.influence(q_points, s_points, neighbors)
 
+    def _sparse(self, q_points: Tensor, s_points: Tensor) -> bool:
+        """Whether the compiled sparse influence runs (it takes up to 16 kernel points)."""
+        return len(self.kernel_points) <= 16 and _compiled(q_points, s_points, self.kernel_points)
+
     def prepare(self, q_points: Tensor, s_points: Tensor, neighbors: Tensor) -> Tensor | Influence:
         return self.conv.conv.prepare(q_points, s_points, neighbors)
 
     def forward(self, q_points: Tensor, s_points: Tensor, s_feats: Tensor, neighbors: Tensor,
                 influence: Tensor | Influence | None = None) -> Tensor:
-        x = self.unary2(self.conv(q_points, s_points, self.unary1(s_feats), neighbors, influence))
+        x = self.conv(q_points, s_points, self.unary1(s_feats), neighbors, influence)
         shortcut = max_pool(s_feats, neighbors) if self.strided else s_feats
-        return self.act(x + self.shortcut(shortcut))
+        return self.unary2.plus(x, self.shortcut(shortcut), self.act)

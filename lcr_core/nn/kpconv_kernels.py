@@ -1,17 +1,19 @@
 """Compiled (Numba) inference kernels of KPConv: the kernel-point influence and the neighbour
-aggregation, one loop nest each instead of a chain of tensor passes (and GroupNorm + LeakyReLU of
-(N, C) point features in two passes, and the strided blocks' neighbour max-pooling).
+aggregation, one loop nest each instead of a chain of tensor passes (and GroupNorm + shortcut +
+LeakyReLU of (N, C) point features in two passes, and the strided blocks' neighbour max-pooling).
 
 Why: on the CPU the tensor form of KPConv is bound by memory traffic and per-call overhead, not
 arithmetic. The (M, H, K) influence is ~87% zeros (a neighbour lies within sigma of few kernel
-points), and the per-point (K, H) @ (H, C) products are too small for BLAS. Looping skips the
-shadow neighbours and the zero weights. Used only without autograd; `available()` is False when
-Numba is not installed and KPConv then keeps its tensor path (same results within float32 rounding).
+points), and the per-point (K, H) @ (H, C) products are too small for BLAS. `_sparse_influence`
+lists only the non-zero weights, never writing the dense array; the aggregation loops over them.
+Used only without autograd; `available()` is False when Numba is not installed and KPConv then
+keeps its tensor path (same results within float32 rounding).
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Iterator
 
 import numpy as np
@@ -39,11 +41,10 @@ def disabled() -> Iterator[None]:
         _enabled = before
 
 
-def _influence(q: np.ndarray, s: np.ndarray, nb: np.ndarray, kp: np.ndarray, sigma: float
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _influence(q: np.ndarray, s: np.ndarray, nb: np.ndarray, kp: np.ndarray, sigma: float) -> np.ndarray:
     """The influence max(0, 1 - |s[nb] - q - kp| / sigma) (0 for shadow indices >= len(s)) as a
-    (K, M * H) float32 array, and its non-zero entries per query in (k, h) order: row pointers
-    (M + 1,), support index, kernel point and weight of each entry (what `aggregate_sparse` reads)."""
+    dense (K, M * H) float32 array (the reference `_sparse_influence` is tested against, and the
+    dense form an `Influence` gives on request)."""
     m_count, h_count = nb.shape
     k_count = kp.shape[0]
     n_supports = s.shape[0]
@@ -82,29 +83,103 @@ def _influence(q: np.ndarray, s: np.ndarray, nb: np.ndarray, kp: np.ndarray, sig
             dz = rz[j] - az
             w = one - np.sqrt(dx * dx + dy * dy + dz * dz) / sig
             row[j] = w if w > zero else zero
-    # about 1 weight in 8 is non-zero: keep those, per query, kernel point by kernel point
-    cap = 0
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def weight_bound(sigma: float) -> np.float32:
+    """The largest float32 squared distance d2 whose influence 1 - sqrt(d2) / sigma (float32, as the
+    kernels compute it) is still > 0: the weight falls with d2, so `d2 <= bound` is exactly `w > 0`."""
+    sig = np.float32(sigma)
+    if not sig > 0:
+        raise ValueError(f"KPConv sigma must be > 0, got {sigma}")
+    one = np.float32(1.0)
+    d2 = np.float32(sig * sig)
+    positive = lambda x: one - np.sqrt(x) / sig > 0  # noqa: E731
+    while not positive(d2):
+        d2 = np.nextafter(d2, np.float32(0.0))
+    while positive(np.nextafter(d2, np.float32(np.inf))):
+        d2 = np.nextafter(d2, np.float32(np.inf))
+    return np.float32(d2)
+
+
+def _sparse_influence(q: np.ndarray, s: np.ndarray, nb: np.ndarray, kp: np.ndarray, sigma: float,
+                      bound: np.float32, lowest_bit: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The non-zero entries of the influence max(0, 1 - |s[nb] - q - kp| / sigma) straight away,
+    without the dense (K, M * H) array `_influence` writes and compacts: per query in (h, k) order,
+    row pointers (M + 1,), support index, kernel point and weight of each entry (what
+    `aggregate_sparse` reads; it sums a (query, kernel point)'s entries in neighbour order, as from
+    `_influence`'s (k, h) order, and consecutive entries rarely share an output row). Each weight is
+    computed exactly as `_influence` computes it; bound = weight_bound(sigma) keeps exactly the
+    entries with w > 0. Also (M, 1) the real neighbours per query (at least 1).
+    lowest_bit[v]: the index of v's lowest set bit (v < 2^16), so at most 16 kernel points."""
+    m_count, h_count = nb.shape
+    k_count = kp.shape[0]
+    n_supports = s.shape[0]
+    sig = np.float32(sigma)
+    one = np.float32(1.0)
+    kx = np.empty(k_count, dtype=np.float32)
+    ky = np.empty(k_count, dtype=np.float32)
+    kz = np.empty(k_count, dtype=np.float32)
     for k in range(k_count):
-        for j in range(j_count):
-            cap += out[k, j] > zero
+        kx[k] = kp[k, 0]
+        ky[k] = kp[k, 1]
+        kz[k] = kp[k, 2]
+    d2 = np.empty(k_count, dtype=np.float32)
+    cap = 2 * m_count * h_count + h_count * k_count  # ~1 weight in 8 is non-zero: grown if not
+    e_n = np.empty(cap, dtype=np.int64)
+    e_k = np.empty(cap, dtype=np.int64)
+    e_w = np.empty(cap, dtype=np.float32)
     ptr = np.empty(m_count + 1, dtype=np.int64)
-    e_n = np.empty(cap + 1, dtype=np.int64)  # + 1: the branch-free writes below touch one slot ahead
-    e_k = np.empty(cap + 1, dtype=np.int64)
-    e_w = np.empty(cap + 1, dtype=np.float32)
+    real = np.ones((m_count, 1), dtype=np.int64)  # real neighbours per query, at least 1
     e = 0
     for m in range(m_count):
         ptr[m] = e
-        base = m * h_count
-        for k in range(k_count):
-            for h in range(h_count):
-                # without a branch (a zero test mispredicts 1 time in 8): the slot is kept iff w > 0
-                w = out[k, base + h]
-                e_n[e] = nb[m, h]
+        if e + h_count * k_count > cap:
+            cap = 2 * cap + h_count * k_count
+            grown_n = np.empty(cap, dtype=np.int64)
+            grown_k = np.empty(cap, dtype=np.int64)
+            grown_w = np.empty(cap, dtype=np.float32)
+            for i in range(e):  # loops, not slice copies: they compile in a fraction of the time
+                grown_n[i] = e_n[i]
+                grown_k[i] = e_k[i]
+                grown_w[i] = e_w[i]
+            e_n, e_k, e_w = grown_n, grown_k, grown_w
+        valid = 0
+        for h in range(h_count):
+            n = nb[m, h]
+            if n >= n_supports:
+                continue
+            valid += 1
+            rx = s[n, 0] - q[m, 0]
+            ry = s[n, 1] - q[m, 1]
+            rz = s[n, 2] - q[m, 2]
+            for k in range(k_count):  # vectorises
+                dx = rx - kx[k]
+                dy = ry - ky[k]
+                dz = rz - kz[k]
+                d2[k] = dx * dx + dy * dy + dz * dz
+            # the ~2 kernel points in reach as set bits: one loop exit to mispredict, not 15 tests
+            mask = 0
+            for k in range(k_count):
+                mask |= (d2[k] <= bound) << k
+            while mask:
+                k = lowest_bit[mask]
+                e_n[e] = n
                 e_k[e] = k
-                e_w[e] = w
-                e += w > zero
+                e_w[e] = one - np.sqrt(d2[k]) / sig
+                e += 1
+                mask &= mask - 1
+        real[m, 0] = max(valid, 1)
     ptr[m_count] = e
-    return out, ptr, e_n[:cap], e_k[:cap], e_w[:cap]
+    return ptr, e_n[:e], e_k[:e], e_w[:e], real
+
+
+LOWEST_BIT = np.zeros(1 << 16, dtype=np.int64)
+for _v in range(1, 1 << 16):
+    LOWEST_BIT[_v] = (_v & -_v).bit_length() - 1
+del _v
 
 
 def _aggregate_sparse(ptr: np.ndarray, e_n: np.ndarray, e_k: np.ndarray, e_w: np.ndarray, feats: np.ndarray,
@@ -113,6 +188,31 @@ def _aggregate_sparse(ptr: np.ndarray, e_n: np.ndarray, e_k: np.ndarray, e_w: np
     into kernel point k (the same sums, in the same order, as `_aggregate`)."""
     m_count = ptr.shape[0] - 1
     c_count = feats.shape[1]
+    if c_count == 1:  # the first convolution's: without the channel loop's set-up per entry
+        out = np.zeros((m_count, k_count, 1), dtype=np.float32)
+        flat = out.reshape(m_count * k_count)
+        for m in range(m_count):
+            for e in range(ptr[m], ptr[m + 1]):
+                flat[m * k_count + e_k[e]] += e_w[e] * feats[e_n[e], 0]
+        return out
+    if c_count <= 16:
+        # narrow rows: sum a query's rows in a small buffer that stays in L1, write each row once
+        out = np.empty((m_count, k_count, c_count), dtype=np.float32)
+        acc = np.empty((k_count, c_count), dtype=np.float32)
+        for m in range(m_count):
+            for k in range(k_count):
+                for c in range(c_count):
+                    acc[k, c] = 0.0
+            for e in range(ptr[m], ptr[m + 1]):
+                n = e_n[e]
+                k = e_k[e]
+                w = e_w[e]
+                for c in range(c_count):
+                    acc[k, c] += w * feats[n, c]
+            for k in range(k_count):
+                for c in range(c_count):
+                    out[m, k, c] = acc[k, c]
+        return out
     out = np.zeros((m_count, k_count, c_count), dtype=np.float32)
     for m in range(m_count):
         for e in range(ptr[m], ptr[m + 1]):
@@ -143,9 +243,10 @@ def _aggregate(influence: np.ndarray, nb: np.ndarray, feats: np.ndarray) -> np.n
 
 
 def _group_norm(x: np.ndarray, groups: int, weight: np.ndarray, bias: np.ndarray, eps: float,
-                negative_slope: float, activation: bool) -> np.ndarray:
-    """GroupNorm over the N points of (N, C) features (population variance, as torch), then
-    LeakyReLU(negative_slope) when `activation`: two passes, no transposed copies."""
+                negative_slope: float, activation: bool, residual: np.ndarray) -> np.ndarray:
+    """GroupNorm over the N points of (N, C) features (population variance, as torch), plus
+    `residual` unless it is empty (a residual block's shortcut), then LeakyReLU(negative_slope)
+    when `activation`: two passes, no transposed copies, the additions in torch's order."""
     n, c = x.shape
     per_group = c // groups
     s1 = np.zeros(c)  # float64 moments per channel
@@ -172,9 +273,12 @@ def _group_norm(x: np.ndarray, groups: int, weight: np.ndarray, bias: np.ndarray
     out = np.empty((n, c), dtype=np.float32)
     slope = np.float32(negative_slope)
     zero = np.float32(0.0)
+    add = residual.shape[0] > 0
     for i in range(n):
         for j in range(c):
             y = (x[i, j] - mean[j]) * scale[j] + bias[j]
+            if add:
+                y = y + residual[i, j]
             if activation and y < zero:
                 y = y * slope
             out[i, j] = y
@@ -205,9 +309,10 @@ if numba is not None:
     # cache=True: compiled once per machine into __pycache__ (a few seconds), then loaded.
     # error_model="numpy": no Python zero-division checks inside the loops (they block vectorising).
     influence = numba.njit(cache=True, nogil=True, error_model="numpy")(_influence)
+    sparse_influence = numba.njit(cache=True, nogil=True, error_model="numpy")(_sparse_influence)
     aggregate = numba.njit(cache=True, nogil=True, error_model="numpy")(_aggregate)
     aggregate_sparse = numba.njit(cache=True, nogil=True, error_model="numpy")(_aggregate_sparse)
     group_norm = numba.njit(cache=True, nogil=True, error_model="numpy")(_group_norm)
     max_pool = numba.njit(cache=True, nogil=True, error_model="numpy")(_max_pool)
 else:
-    influence = aggregate = aggregate_sparse = group_norm = max_pool = None
+    influence = sparse_influence = aggregate = aggregate_sparse = group_norm = max_pool = None

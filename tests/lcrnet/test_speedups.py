@@ -1,5 +1,9 @@
 """The fast inference paths of the pyramid and the KPEncoder (issue 8) give the results of a
-straightforward reference: the same neighbour sets, features within 1e-4 relative."""
+straightforward reference: the same neighbour sets, features within 1e-4 relative.
+
+The compiled cell-grid search breaks exact distance ties by index where the KD-tree's pick is
+unspecified; so it is checked against a brute force with that rule, and against the KD-tree up to
+exact ties at the limit."""
 
 from __future__ import annotations
 
@@ -12,9 +16,10 @@ from scipy.spatial.distance import cdist
 
 from lcr_core.lcrnet import checkpoint
 from lcr_core.lcrnet.preprocess import build_pyramid
-from lcr_core.nn import kpconv_kernels, ops
+from lcr_core.nn import grid_search, kpconv_kernels, ops
 from lcr_core.nn.kpconv import Influence, KPConv
 from tests.lcrnet.model_fixtures import synthetic_pair
+from tests.synthetic import pose_xy_yaw, scan_at, street_scene
 
 WEIGHTS = Path(__file__).resolve().parents[2] / "weights" / "lcrnet_sim.pt"
 compiled = pytest.mark.skipif(not kpconv_kernels.available(), reason="numba is not installed (optional)")
@@ -109,18 +114,155 @@ def test_compiled_influence_equals_the_tensor_influence_and_its_sparse_form(monk
     assert torch.equal(rebuilt, expected)
 
 
+def _brute_force_neighbours(q: np.ndarray, s: np.ndarray, radius: float, limit: int) -> np.ndarray:
+    """The rule itself: squared distance (float64) < radius^2, nearest first, ties by index."""
+    d2 = ((q.astype(np.float64)[:, None, :] - s.astype(np.float64)[None]) ** 2).sum(-1)
+    out = np.full((len(q), limit), len(s), dtype=np.int64)
+    for i, row in enumerate(d2):
+        inside = np.flatnonzero(row < radius * radius)
+        keep = inside[np.lexsort((inside, row[inside]))][:limit]
+        out[i, :len(keep)] = keep
+    return out
+
+
+def _same_up_to_cutoff_ties(a: torch.Tensor, b: torch.Tensor, q: torch.Tensor, s: torch.Tensor) -> bool:
+    """Rows of two neighbour tables (one cloud) hold the same points, but where the limit cut a tie:
+    then they differ only in points at the row's largest distance, and have the same distances."""
+    q, s = q.double(), torch.cat([s.double(), torch.full((1, 3), torch.inf, dtype=torch.float64)])
+    for i in (a.sort(1)[0] != b.sort(1)[0]).any(1).nonzero()[:, 0].tolist():
+        da, db = (((s[r] - q[i]) ** 2).sum(1) for r in (a[i], b[i]))
+        if not torch.equal(da.sort()[0], db.sort()[0]):
+            return False
+        cut = da[torch.isfinite(da)].max()
+        odd = set(a[i].tolist()) ^ set(b[i].tolist())
+        if any(((s[j] - q[i]) ** 2).sum() != cut for j in odd):
+            return False
+    return True
+
+
+@compiled
+def test_sparse_influence_drops_weights_that_round_to_zero_near_the_influence_radius():
+    """Candidates within 1.001 sigma of a kernel point take the exact test; those just outside
+    sigma must not become entries (the dense kernel gives them 0)."""
+    g = torch.Generator().manual_seed(9)
+    conv = KPConv(3, 2, radius=1.5, sigma=0.7)
+    kp = conv.kernel_points
+    u = torch.nn.functional.normalize(torch.randn(15, 3, generator=g), dim=1)
+    near = kp + u * 0.7 * torch.tensor([1.0002, 0.9998, 1.0005] * 5)[:, None]  # outside, inside, outside
+    s = torch.cat([near, torch.rand(40, 3, generator=g) * 2.0 - 1.0])
+    q = torch.zeros(1, 3)
+    nb = torch.arange(len(s))[None]
+    with torch.no_grad():
+        prepared = conv.prepare(q, s, nb)
+        dense = prepared.dense
+        ptr, e_n, e_k, e_w = prepared.sparse
+        assert (e_w > 0).all() and ptr[-1] == len(e_w) == int((dense > 0).sum())
+        assert int((dense[0, :15] > 0).sum()) >= 5  # the inside ones are kept
+        rebuilt = torch.zeros_like(dense)
+        rebuilt[0, torch.from_numpy(np.asarray(e_n)), torch.from_numpy(np.asarray(e_k))] = torch.from_numpy(e_w)
+        assert torch.equal(rebuilt, dense)
+        f = torch.randn(len(s), 3, generator=g)
+        assert _rel(conv(q, s, f, nb, prepared), _reference_kpconv(conv, q, s, f, nb)) < 1e-4
+
+
+@compiled
+def test_grid_search_follows_the_rule_exactly_even_with_ties():
+    rng = np.random.default_rng(6)
+    # a lattice (countless exact ties, some at the radius itself) and a jittered cloud, as two clouds
+    lattice = np.stack(np.meshgrid(*[np.arange(6.0)] * 3, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+    jitter = rng.uniform(-5, 5, (400, 3)).astype(np.float32)
+    points, lengths = ops.stack_clouds([lattice, jitter])
+    sub, sub_len = grid_search.grid_subsample(points, lengths, 1.7)
+    for radius, limit in ((1.0, 4), (1.5, 9), (2.2, 30)):
+        got = grid_search.radius_neighbors_many([(points, lengths), (sub, sub_len)], points, lengths, radius, limit)
+        kd = ops.radius_neighbors_many([(points, lengths), (sub, sub_len)], points, lengths, radius, limit)
+        for (queries, q_len), table, tree in zip([(points, lengths), (sub, sub_len)], got, kd):
+            assert table.shape == (len(queries), limit) and table.dtype == torch.long
+            q_off, s_off = [0, *np.cumsum(q_len.numpy())], [0, *np.cumsum(lengths.numpy())]
+            for b in range(2):
+                rows = table[q_off[b]:q_off[b + 1]]
+                want = _brute_force_neighbours(queries[q_off[b]:q_off[b + 1]].numpy(),
+                                               points[s_off[b]:s_off[b + 1]].numpy(), radius, limit)
+                want = np.where(want < lengths[b].item(), want + s_off[b], len(points))
+                assert np.array_equal(rows.numpy(), want)
+                assert _same_up_to_cutoff_ties(rows - s_off[b], tree[q_off[b]:q_off[b + 1]] - s_off[b],
+                                               queries[q_off[b]:q_off[b + 1]], points[s_off[b]:s_off[b + 1]])
+
+
+@compiled
+def test_grid_subsample_gives_the_tensor_version_bit_for_bit():
+    rng = np.random.default_rng(7)
+    clouds = [rng.normal(0, 4, (3000, 3)).astype(np.float32), rng.uniform(-20, 30, (500, 3)).astype(np.float32),
+              np.round(rng.uniform(-3, 3, (800, 3)), 1).astype(np.float32)]  # on voxel faces
+    points, lengths = ops.stack_clouds(clouds)
+    for voxel in (0.1, 0.3, 1.2, 50.0):
+        got, got_len = grid_search.grid_subsample(points, lengths, voxel)
+        want, want_len = ops.grid_subsample(points, lengths, voxel)
+        assert torch.equal(got, want) and torch.equal(got_len, want_len)
+
+
+@compiled
+def test_kpconv_and_max_pool_do_not_depend_on_the_neighbour_order():
+    """Why a different order of equidistant neighbours is harmless: the consumers sum or take a max."""
+    g = torch.Generator().manual_seed(8)
+    s = torch.rand(500, 3, generator=g) * 5.0
+    n = torch.tensor([500])
+    q, m = grid_search.grid_subsample(s, n, 0.9)
+    nb = grid_search.radius_neighbors_many([(q, m)], s, n, 1.5, 18)[0]
+    shuffled = torch.gather(nb, 1, torch.argsort(torch.rand(nb.shape, generator=g), 1))
+    assert not torch.equal(nb, shuffled)
+    f = torch.randn(500, 8, generator=g)
+    conv = KPConv(8, 6, radius=1.5, sigma=0.8)
+    with torch.no_grad():
+        assert _rel(conv(q, s, f, shuffled), conv(q, s, f, nb)) < 1e-6
+    assert torch.equal(ops.max_pool(f, shuffled), ops.max_pool(f, nb))
+
+
+def _jittered_scan() -> np.ndarray:
+    # ray-cast planes give exact distance ties; a millimetre of noise leaves none, as in real scans
+    scan = scan_at(street_scene(3), pose_xy_yaw(20.0, 0.5, 0.2), beams=24, azimuths=400, noise=0.002, seed=4)
+    return scan.points
+
+
 @compiled
 @pytest.mark.skipif(not WEIGHTS.is_file(), reason="the shipped checkpoint is not in this checkout")
-def test_shipped_checkpoint_encodes_the_same_on_both_paths(monkeypatch):
+def test_shipped_checkpoint_encodes_the_same_on_both_paths():
     model = checkpoint.load(WEIGHTS).eval()
     a, _, _ = synthetic_pair()
     with torch.no_grad():
-        fast = model.encode(model.pyramid(a), dense=True)
-        monkeypatch.setattr(kpconv_kernels, "available", lambda: False)
-        slow = model.encode(model.pyramid(a), dense=True)
+        fast_pyr = model.pyramid(a)
+        with kpconv_kernels.disabled():  # KD-tree neighbours, tensor subsampling and tensor KPConv
+            slow_pyr = model.pyramid(a)
+            slow = model.encode(slow_pyr, dense=True)
+        fast = model.encode(slow_pyr, dense=True)
     assert len(fast.points) > 500
+    assert all(torch.equal(x, y) for x, y in zip(fast_pyr.points, slow_pyr.points))
+    for level in range(fast_pyr.num_levels):
+        assert _same_up_to_cutoff_ties(fast_pyr.neighbors[level], slow_pyr.neighbors[level],
+                                       fast_pyr.points[level], fast_pyr.points[level])
+        if level < fast_pyr.num_levels - 1:
+            assert _same_up_to_cutoff_ties(fast_pyr.subsampling[level], slow_pyr.subsampling[level],
+                                           fast_pyr.points[level + 1], fast_pyr.points[level])
     assert _rel(fast.coarse_feats, slow.coarse_feats) < 1e-4
     assert _rel(fast.dense, slow.dense) < 1e-4
+    assert _rel(fast.descriptor, slow.descriptor) < 1e-4
+
+
+@compiled
+@pytest.mark.skipif(not WEIGHTS.is_file(), reason="the shipped checkpoint is not in this checkout")
+def test_scan_without_ties_gets_the_same_neighbours_and_descriptor_end_to_end():
+    model = checkpoint.load(WEIGHTS).eval()
+    points = _jittered_scan()
+    with torch.no_grad():
+        fast_pyr = model.pyramid(points)
+        fast = model.encode(fast_pyr, dense=False)
+        with kpconv_kernels.disabled():
+            slow_pyr = model.pyramid(points)
+            slow = model.encode(slow_pyr, dense=False)
+    assert len(fast_pyr.points[0]) > 1000
+    for x, y in zip(fast_pyr.neighbors + fast_pyr.subsampling, slow_pyr.neighbors + slow_pyr.subsampling):
+        assert torch.equal(x.sort(1)[0], y.sort(1)[0])  # the same sets (orders may differ: equidistant pairs)
+    assert _rel(fast.coarse_feats, slow.coarse_feats) < 1e-4
     assert _rel(fast.descriptor, slow.descriptor) < 1e-4
 
 
@@ -135,12 +277,18 @@ def test_compiled_group_norm_and_max_pool_equal_the_tensor_ops(monkeypatch):
         norm.norm.weight.uniform_(0.5, 2.0, generator=g)
         norm.norm.bias.uniform_(-1.0, 1.0, generator=g)
     nb = torch.randint(0, 501, (300, 9), generator=g)  # 500: the shadow index
+    shortcut = torch.randn(500, 24, generator=g)
+    leaky = torch.nn.LeakyReLU(0.1)
     with torch.no_grad():
-        fused = [norm.fused(x, act) for act in (torch.nn.LeakyReLU(0.1), torch.nn.Identity())]
+        fused = [norm.fused(x, act) for act in (leaky, torch.nn.Identity())]
+        with_shortcut = norm.fused(x, leaky, shortcut)
+        # the residual add inside the kernel makes the additions the separate ops make
+        assert torch.equal(with_shortcut, leaky(norm.fused(x, torch.nn.Identity()) + shortcut))
         pooled = ops.max_pool(x, nb)
         monkeypatch.setattr(kpconv_kernels, "available", lambda: False)
         want = [torch.nn.functional.leaky_relu(norm(x), 0.1), norm(x)]
+        want_shortcut = torch.nn.functional.leaky_relu(norm(x) + shortcut, 0.1)
         want_pooled = ops.max_pool(x, nb)
-    for got, ref in zip(fused, want):
+    for got, ref in zip(fused + [with_shortcut], want + [want_shortcut]):
         assert _rel(got, ref) < 1e-5
     assert torch.equal(pooled, want_pooled)
