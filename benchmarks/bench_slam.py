@@ -4,7 +4,8 @@ Each config runs in its own subprocess (the real command line) on the first `fra
 64-beam sim-demo sequence, generated here first; peak memory is that process's ru_maxrss. Target:
 faster than real time at 10 Hz. The LCR-Net configs need weights/lcrnet_sim.pt; without it they are
 skipped with a note. In the first lap there are no revisits, so loop closing costs only its
-descriptors here (see tests/reliability/test_wrong_loops.py for a run with loops).
+descriptors there; `<config>_full` rows (aloam_sc_icp, and aloam_lcrnet threaded) run all 390 frames
+of both laps, where every revisit is registered (not with --quick).
 
 Run: .venv/bin/python benchmarks/bench_slam.py [--frames 150] [--configs kiss_icp aloam]
 """
@@ -39,11 +40,13 @@ sys.exit(rc)
 """
 
 
-def _one(config: str, frames: int, cache: Path, out: Path, extra: tuple[str, ...] = (), timeout: float = 900) -> dict:
+def _one(config: str, frames: int | None, cache: Path, out: Path, extra: tuple[str, ...] = (),
+         timeout: float = 900) -> dict:
     stats = out / "child.json"
     # Checkpoints off: they would measure pickling the state every 200 scans, not SLAM.
     args = [sys.executable, "-c", _CHILD, str(stats), "slam", config, f"output_dir={out}",
-            f"dataset.cache_dir={cache}", f"dataset.frames={frames}", "dataset.progress=false",
+            f"dataset.cache_dir={cache}", f"dataset.frames={'null' if frames is None else frames}",
+            "dataset.progress=false",
             "system.progress=false", "system.checkpoint_every=0", *extra]
     start = time.perf_counter()
     try:
@@ -94,6 +97,14 @@ def run(frames: int | None = None, configs: tuple[str, ...] | None = None) -> di
             else:
                 result["configs"][config] = _one(config, frames, cache, out)
             print(config, json.dumps(result["configs"].get(config, {})), flush=True)
+        if not quick and configs is None:  # both laps: loop closing registers every revisit
+            generate(PRESET, cache / f"{PRESET}-seed7-all", progress=False)
+            for config, mode in (("aloam_sc_icp", "sync"), ("aloam_lcrnet", "threaded")):
+                if config in LCRNET and not WEIGHTS.is_file():
+                    continue
+                out = Path(tmp) / f"{config}_full"
+                out.mkdir()
+                result["configs"][f"{config}_full"] = _one(config, None, cache, out, (f"system.mode={mode}",))
     return result
 
 

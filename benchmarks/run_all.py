@@ -117,6 +117,8 @@ def _slam_targets(results: dict) -> list[Target]:
     for name in configs or ("kiss_icp", "aloam", "floam", "kiss_icp_sc_icp", "aloam_sc_icp", "floam_sc_icp",
                              "aloam_lcrnet"):
         extra = " (relocalization 2.5 Hz, loop closing 1 Hz)" if "lcrnet" in name else ""
+        extra += ", both laps of sim-demo, threaded" if name == "aloam_lcrnet_full" else ""
+        extra += ", both laps of sim-demo" if name == "aloam_sc_icp_full" else ""
         out.append(Target(f"lcr slam {name}: frames per second", lambda r, n=name: _get(r, "bench_slam", "configs", n,
                           "hz"), f">= 10 Hz (real time at 10 Hz){extra}", lambda v: v >= 10.0, "Hz"))
         out.append(Target(f"lcr slam {name}: peak memory", lambda r, n=name: _get(r, "bench_slam", "configs", n,
