@@ -131,8 +131,13 @@ class ISAM2Backend:
             return
         self.isam.update(self._graph, self._values)
         if self._pending_loop:
-            # One update relinearises once; a loop moves many poses far, so iterate a little more.
+            # One update relinearises once; a loop moves many poses far, so iterate a little more,
+            # while some pose still moves by the relinearisation threshold (below it an update would
+            # relinearise nothing: the same estimate at the price of a pass over the graph).
             for _ in range(self.extra_updates_after_loop):
+                delta = self.isam.getDelta().vector()
+                if delta.size == 0 or np.abs(delta).max() < self._params[0]:
+                    break
                 self.isam.update()
         self._graph = gtsam.NonlinearFactorGraph()
         self._values = gtsam.Values()
