@@ -15,4 +15,6 @@ pip="$venv/bin/python -m pip"
 # The CPU build first: a bare `torch` requirement would pull a multi-GB CUDA build.
 $venv/bin/python -c "import torch" 2>/dev/null || $pip install -q torch==2.13.0
 $pip install -q -e ".[dev]"
+# Compile the Numba kernels now (they are cached), not in the middle of the first SLAM run.
+$venv/bin/python scripts/warm_kernels.py || echo "setup: warning: could not pre-compile the Numba kernels" >&2
 echo "setup: done ($venv)"

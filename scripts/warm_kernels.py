@@ -1,0 +1,36 @@
+"""Compile the Numba kernels once at setup (they are cached in __pycache__), so the first `lcr`
+run of a fresh clone does not spend ~10 s compiling them in the middle of its SLAM loop."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main() -> None:
+    start = time.perf_counter()
+    from plugins.odometry.degeneracy import normals_from_cloud
+    from tests.synthetic import pose_xy_yaw, scan_at, street_scene
+
+    scene = street_scene(seed=0)
+    a = scan_at(scene, pose_xy_yaw(10.0, 0.0), beams=32, azimuths=720, index=0)
+    b = scan_at(scene, pose_xy_yaw(12.0, 0.3, 0.05), beams=32, azimuths=720, index=1)
+    normals_from_cloud(a.points.astype(np.float64), a.points[::50].astype(np.float64), k=7, radius=3.0)
+    weights = ROOT / "weights" / "lcrnet_sim.pt"
+    if weights.is_file():
+        from plugins.registration.lcrnet import LCRNetLGR
+        from plugins.retrieval.lcrnet import LCRNetRetrieval
+
+        LCRNetRetrieval(checkpoint=str(weights)).describe(a)
+        LCRNetLGR(checkpoint=str(weights)).register(b, a)
+    print(f"setup: compiled the Numba kernels in {time.perf_counter() - start:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
