@@ -9,8 +9,9 @@
 #   loop closing: min_score 0.4072 at precision 1.0, recall 0.84 (120 pairs, 56 right);
 #   relocalization (--stage relocalization --max-degeneracy 0.05): rho_r 0.3675 at precision 1.0,
 #   recall 0.91 (120 pairs, 78 right, 28 degenerate ones rejected).
-# rho_s (squared L2 on unit descriptors, 0..4) printed 0.045 at the best F1 (0.51): kept loose on
-# purpose, registration decides (SLAM_NOTES). Rerun the calibration when the weights change.
+# rho_s (squared L2 on unit descriptors, 0..4) printed 0.265 at the best F1 (0.62; true revisits
+# 0.01-0.41, median 0.13) for the session-3 global head: kept loose on purpose, registration decides
+# (SLAM_NOTES). Rerun the calibration when the weights change.
 defaults:
   - base
   - odometry: aloam

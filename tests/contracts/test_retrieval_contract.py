@@ -71,7 +71,8 @@ def test_exclude_recent_is_honoured(filled):
 # (distances 0.11-0.18 here instead of ~1e-5), but on this synthetic street the revisit of place 1
 # still ranks 2nd of 5, behind place 0: a known miss. Strict, so a better checkpoint turns this red
 # until the entry is removed.
-KNOWN_MISSES = {"lcrnet": "shipped global head ranks the revisit 2nd of 5 on the synthetic street (issue 6)"}
+# Components whose shipped weights miss this case, as strict xfails (the session-3 global head passes).
+KNOWN_MISSES: dict[str, str] = {}
 
 
 def test_revisit_beats_distant_places(filled, request):
