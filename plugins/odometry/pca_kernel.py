@@ -2,7 +2,7 @@
 
 The same closed-form 3x3 eigen-solution as linalg3, one neighbourhood at a time: kiss_icp's
 degeneracy measure runs it on ~500 neighbourhoods of 7 points per scan, where numpy's per-call
-overhead on (M, 7, 3) arrays cost ~0.9 ms and this costs ~0.05 ms (bench_odometry: the plugin's
+overhead on (M, 7, 3) arrays cost ~0.9 ms and this costs ~0.1 ms (bench_odometry: the plugin's
 overhead over kiss-icp itself is what issue 8 bounds).
 """
 

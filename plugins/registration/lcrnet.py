@@ -81,7 +81,8 @@ class _LCRNetRegistration:
         """Point-to-plane ICP from the network's pose, coarse to fine over `icp_refine` distances, on the
         level-0 points. Kept only if it overlaps the target at least as well as the network's pose:
         ICP from a wrong pose settles in a wrong minimum no better than where it started."""
-        self._geometry(fa), self._geometry(fb)
+        for entry in (fa, fb):
+            self._geometry(entry)  # caches the level-0 cloud with its normals
         source, target = fa.extra["cloud"], fb.extra["cloud"]
         method = o3d.pipelines.registration.TransformationEstimationPointToPlane()
         criteria = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30)
