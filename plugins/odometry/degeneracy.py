@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lcr_core.nn.grid_knn import knn_within
 from plugins.odometry.linalg3 import covariances, eigvalsh3, eigvec3
-from plugins.odometry.pca_kernel import knn_in_radius, pca_normals_at
+from plugins.odometry.pca_kernel import pca_normals_at
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ def normals_from_cloud(
     if len(cloud) < k or len(queries) == 0:
         return np.zeros((len(queries), 3)), np.zeros(len(queries), bool)
     cloud = np.ascontiguousarray(cloud, dtype=np.float64)
-    idx, close = knn_in_radius(cloud, np.ascontiguousarray(queries, dtype=np.float64), k, float(radius))
+    idx, close = knn_within(cloud, queries, k, radius)
     normals = np.zeros((len(queries), 3))
     valid = np.zeros(len(queries), bool)
     if close.any():

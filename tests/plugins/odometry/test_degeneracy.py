@@ -139,14 +139,14 @@ def test_compiled_normals_equal_the_numpy_pca():
 def test_compiled_neighbours_equal_the_kd_tree(spread):
     from scipy.spatial import cKDTree
 
-    from plugins.odometry.pca_kernel import knn_in_radius
+    from lcr_core.nn.grid_knn import knn_within
 
     rng = np.random.default_rng(5)
     cloud = np.concatenate([rng.uniform(-10, 10, (900, 3)) * [1.0, 1.0, 0.1],
                             rng.uniform(-10, 10, (20, 3)) * spread])
     queries = np.concatenate([cloud[::3], rng.uniform(-12, 12, (30, 3))])  # some off the cloud
     dist, expected = cKDTree(cloud).query(queries, k=7, distance_upper_bound=1.2)
-    idx, full = knn_in_radius(cloud, queries, 7, 1.2)
+    idx, full = knn_within(cloud, queries, 7, 1.2)
     np.testing.assert_array_equal(full, np.isfinite(dist[:, -1]))
     np.testing.assert_array_equal(idx[full], expected[full])
     assert 0.2 < full.mean() < 0.9
