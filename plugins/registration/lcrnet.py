@@ -21,7 +21,7 @@ from lcr_core.errors import ConfigError
 from lcr_core.geometry import solvers
 from lcr_core.types import RegistrationResult, Scan
 from plugins import lcrnet_common as common
-from plugins.registration.verification import degeneracy, point_to_point_information
+from plugins.registration.verification import alignment_score, degeneracy, point_to_point_information
 
 SCORES = ("confidence", "inlier_ratio", "fitness")
 
@@ -137,8 +137,7 @@ class _LCRNetRegistration:
         lam, weak = degeneracy(normals[idx[hit]]) if hit.any() else (0.0, np.array([1.0, 0.0, 0.0]))
         fitness = float(hit.mean()) if len(hit) else 0.0
         rmse = float(np.sqrt(np.mean(dist[hit] ** 2))) if hit.any() else float("inf")
-        # The classical plugins' score (verification.assess): overlap, discounted by the residual.
-        aligned = fitness * max(0.0, 1.0 - rmse / self.overlap_distance) if hit.any() else 0.0
+        aligned = alignment_score(fitness, rmse, self.overlap_distance) if hit.any() else 0.0
         return {"min_eigenvalue": lam, "weak_axis": weak, "fitness": fitness, "inlier_rmse": rmse,
                 "aligned_score": aligned, "information": point_to_point_information(tgt[idx[hit]])}
 
@@ -161,8 +160,8 @@ class LCRNetLGR(_LCRNetRegistration):
     level-0 points within overlap_distance after alignment times 1 - their RMS distance /
     overlap_distance).
     icp_refine: correspondence distances (metres, coarse to fine) of a point-to-plane ICP polish of the
-    network's pose on the level-0 points; empty: none (the paper's LGR alone). The score stays the
-    network's.
+    network's pose on the level-0 points; empty: none (the paper's LGR alone). `fitness` then scores
+    the polished pose; `confidence` and `inlier_ratio` stay the network's.
     """
 
     solver = "lgr"

@@ -102,6 +102,12 @@ class Assessment:
     information: np.ndarray
 
 
+def alignment_score(fitness: float, rmse: float, distance: float) -> float:
+    """The reliability score of an alignment: the share of overlapping points, discounted by how far
+    apart they still are (rmse over the pairs within `distance`)."""
+    return float(np.clip(fitness * (1.0 - rmse / distance), 0.0, 1.0))
+
+
 def assess(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, transform: np.ndarray,
            distance: float, inlier_distance: float,
            correspondences: np.ndarray | None = None) -> Assessment:
@@ -123,7 +129,7 @@ def assess(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, tra
     residual = np.linalg.norm(src - tgt, axis=1)
     fitness = len(corr) / n_source
     rmse = float(np.sqrt(np.mean(residual**2)))
-    score = float(np.clip(fitness * (1.0 - rmse / distance), 0.0, 1.0))
+    score = alignment_score(fitness, rmse, distance)
     inlier = residual < inlier_distance
     min_eig, weak = degeneracy(np.asarray(target.normals)[corr[inlier, 1]])
     return Assessment(fitness, rmse, len(corr), int(inlier.sum()), score, min_eig, weak,
