@@ -54,7 +54,7 @@ data:
   overlap_radius: 30.0
   positive_overlap: 0.3
   negative_distance: 50.0
-  val_scans: 48
+  val_scans: null  # retrieval validation: all scans of each val sequence, or at most N evenly spaced
   num_workers: 0
   # Held out of training: the campus and highway worlds, the OS1-64 and OS1-128 sensors, and the
   # world seeds 150 (town) and 250 (suburb). Validation uses the held-out town seed.

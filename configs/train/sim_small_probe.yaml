@@ -20,5 +20,3 @@ retrieval:
   positives: 6
   negatives: 6
   max_cached: 600
-data:
-  val_scans: 48

@@ -19,7 +19,6 @@ import contextlib
 import csv
 import dataclasses
 import io as _io
-import math
 import os
 import random
 import sys
@@ -37,6 +36,13 @@ from lcr_core.lcrnet import augment as aug
 from lcr_core.lcrnet import train_data as td
 from lcr_core.lcrnet.model import LCRNet, ModelConfig, compute_losses
 from lcr_core.lcrnet.preprocess import build_pyramid
+from lcr_core.lcrnet.validation import (
+    encoder_features,
+    retrieval_val_scans,
+    selection_key,
+    validate_registration,
+    validate_retrieval,
+)
 
 STRATEGIES = ("registration", "linear_probe", "fine_tune", "end_to_end")
 STATE_VERSION = 1
@@ -74,6 +80,7 @@ class RetrievalSettings:
     # first step (a randomly initialised head gives every place almost the same descriptor)
     init_clusters: bool = True
     init_sharpness: float = 100.0  # nearest / second-nearest cluster weight at init
+    select_by: str = "auc"  # checkpoint choice: mean over the validation sequences of auc | f1max | recall_at_1
 
 
 @dataclass
@@ -119,6 +126,11 @@ def settings_from_config(cfg) -> tuple[TrainSettings, ModelConfig]:
                           f"{settings.init}")
     if not settings.data.train:
         raise ConfigError("train.data.train: no training sources")
+    from lcr_core.lcrnet.validation import RETRIEVAL_METRICS
+
+    if settings.retrieval.select_by not in RETRIEVAL_METRICS:
+        raise ConfigError(f"train.retrieval.select_by={settings.retrieval.select_by!r}; choices: "
+                          + ", ".join(RETRIEVAL_METRICS))
     if len(settings.augment.scale) != 2:
         raise ConfigError(f"train.augment.scale must be [low, high], got {settings.augment.scale}")
     return settings, model_cfg
@@ -314,83 +326,6 @@ def _worker_init(_):
     torch.set_num_threads(1)
 
 
-# ---- validation ---------------------------------------------------------------------------------
-@torch.no_grad()
-def validate_registration(model: LCRNet, sequences, pairs: td.PairSet, rows: np.ndarray, device) -> dict:
-    from lcr_core.eval.registration import summarize
-
-    model.eval()
-    estimates, truths = [], []
-    for r in rows:
-        s, i, j = (int(x) for x in pairs.rows[r])
-        seq = sequences[s]
-        pa, pb = model.pyramid(seq.points(i)), model.pyramid(seq.points(j))
-        out = model.match(model.encode(pa.to(device)), model.encode(pb.to(device)), solve=True)
-        estimates.append(out["transform"].double().cpu().numpy())
-        truths.append(seq.relative(i, j))
-    return summarize(np.array(estimates), np.array(truths)) if estimates else {}
-
-
-def retrieval_val_scans(places: td.PlaceIndex, count: int, min_time_gap: float, seed: int) -> np.ndarray:
-    """Revisit queries with one positive each first (so recall is measurable), then other scans."""
-    rng = np.random.default_rng([seed, 31])
-    picked: list[int] = []
-    for a in rng.permutation(len(places.scans)):
-        if len(picked) >= count:
-            break
-        revisit = _revisit_positives(places, int(a), min_time_gap)
-        if len(revisit) and a not in picked:
-            picked += [int(a), int(rng.choice(revisit))]
-    rest = [i for i in rng.permutation(len(places.scans)) if i not in picked]
-    return np.array(sorted(set(picked[:count]) | set(rest[:max(0, count - len(picked))])), np.int64)
-
-
-def _revisit_positives(places: td.PlaceIndex, a: int, min_time_gap: float) -> np.ndarray:
-    s, f = places.scans[a]
-    times = places.sequences[s].times
-    pos = places.positives[a]
-    return pos[np.abs(times[places.scans[pos, 1]] - times[f]) > min_time_gap] if len(pos) else pos
-
-
-@torch.no_grad()
-def validate_retrieval(model: LCRNet, places: td.PlaceIndex, scans: np.ndarray, min_time_gap: float,
-                       device) -> dict:
-    """Recall@1 over revisits: each scan with a positive at least `min_time_gap` away in time is a
-    query against the other scans that far away in time."""
-    model.eval()
-    desc = []
-    for a in scans:
-        s, i = places.scans[a]
-        desc.append(model.describe(model.pyramid(places.sequences[s].points(int(i))).to(device)).float().cpu())
-    D = torch.cdist(torch.stack(desc), torch.stack(desc)).numpy() if desc else np.zeros((0, 0))
-    hits, queries = 0, 0
-    for qi, a in enumerate(scans):
-        s, f = places.scans[a]
-        times = places.sequences[s].times
-        other = np.array([places.scans[b, 0] != s or abs(times[places.scans[b, 1]] - times[f]) > min_time_gap
-                          for b in scans])
-        positive = set(_revisit_positives(places, int(a), min_time_gap).tolist())
-        if not other.any() or not positive & set(scans[other].tolist()):
-            continue
-        queries += 1
-        cand = np.flatnonzero(other)
-        hits += int(scans[cand[np.argmin(D[qi, cand])]] in positive)
-    return {"recall_at_1": hits / queries if queries else float("nan"), "queries": queries}
-
-
-def selection_key(strategy: str, metrics: dict) -> tuple:
-    """Higher is better: registration recall then lower RTE; recall@1 for the global head."""
-    def val(k, default=0.0):
-        v = metrics.get(k, default)
-        return default if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
-
-    if strategy == "registration":
-        return (val("rr"), -val("rte", 1e9))
-    if strategy == "linear_probe":
-        return (val("recall_at_1"),)
-    return (val("rr") / 100.0 + val("recall_at_1"), -val("rte", 1e9))
-
-
 # ---- logs and checkpoints -----------------------------------------------------------------------
 def _write_csv(path: Path, rows: list[dict]) -> None:
     keys: list[str] = []
@@ -536,7 +471,8 @@ class Trainer:
             self.val_rows = td.fixed_subset(self.val_pairs, d.val_pairs, self.s.seed) if len(self.val_pairs) else None
             if self.s.strategy != "registration":
                 self.val_places = td.place_index(self.val_seqs, d)
-                self.val_scans = retrieval_val_scans(self.val_places, d.val_scans, d.min_time_gap, self.s.seed)
+                self.val_scans = retrieval_val_scans(self.val_places, d.val_scans)
+        self.val_features = None  # linear_probe: the frozen encoder's features of the validation scans
 
     # ---- resume
     def state_dict(self) -> dict:
@@ -713,9 +649,25 @@ class Trainer:
             metrics.update(validate_registration(self.model, self.val_seqs, self.val_pairs, self.val_rows,
                                                  self.dist.device))
         if self.val_places is not None:
+            if self.s.strategy == "linear_probe" and self.val_features is None:
+                self.val_features = encoder_features(self.model, self.val_places, self.val_scans, self.dist.device)
             metrics.update(validate_retrieval(self.model, self.val_places, self.val_scans, self.s.data.min_time_gap,
-                                              self.dist.device))
+                                              self.dist.device, self.val_features))
         return metrics
+
+    def _validate_start(self) -> None:
+        """Epoch 0 of a probe: the head as initialised (k-means clusters), a checkpoint candidate like
+        any epoch, so training is kept only when it beats its own start."""
+        st = self.state
+        metrics = self.validate() if self.dist.main else {}
+        _barrier(self.dist)
+        st.epochs.append({"epoch": 0, "step": 0, "lr": self.optimizer.param_groups[0]["lr"],
+                          **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in metrics.items()}})
+        st.best_key, st.best_epoch, st.best_metrics = list(selection_key(self.s.strategy, metrics,
+                                                                         self.s.retrieval.select_by)), 0, metrics
+        self.save(best=True)
+        self.log("train: epoch 0 (as initialised): " + ", ".join(f"{k} {v:.3f}" for k, v in metrics.items()
+                                                                  if isinstance(v, float)))
 
     # ---- the loop
     def fit(self) -> dict:
@@ -741,6 +693,8 @@ class Trainer:
             self._cache_features()
             if s.retrieval.init_clusters and st.step == 0 and st.epoch == 0:
                 self._init_clusters()
+            if s.validate and self.val_places is not None and not st.epochs:
+                self._validate_start()
         started = time.perf_counter()
         seconds0 = st.seconds
         for epoch in range(st.epoch, s.epochs):
@@ -791,7 +745,8 @@ class Trainer:
                    "train_seconds": round(train_seconds, 1), **{f"loss_{k}": round(v, 5) for k, v in means.items()},
                    **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in metrics.items()}}
             st.epochs.append(row)
-            key = list(selection_key(s.strategy, metrics)) if metrics else [-float(means.get("total", 1e9))]
+            key = list(selection_key(s.strategy, metrics, s.retrieval.select_by)) if metrics \
+                else [-float(means.get("total", 1e9))]
             best = st.best_key is None or key > st.best_key
             if best:
                 st.best_key, st.best_epoch, st.best_metrics = key, epoch + 1, metrics

@@ -49,7 +49,7 @@ class DataSettings:
     overlap_radius: float = 30.0
     positive_overlap: float = 0.3
     negative_distance: float = 50.0
-    val_scans: int = 48
+    val_scans: int | None = None  # retrieval validation: at most this many evenly spaced scans per sequence (None: all)
     num_workers: int = 0
 
 

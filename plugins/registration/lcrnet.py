@@ -21,7 +21,7 @@ from lcr_core.errors import ConfigError
 from lcr_core.geometry import solvers
 from lcr_core.types import RegistrationResult, Scan
 from plugins import lcrnet_common as common
-from plugins.registration.verification import alignment_score, degeneracy, point_to_point_information
+from plugins.registration.verification import alignment_score, degeneracy, point_to_point_information, prepare
 
 SCORES = ("confidence", "inlier_ratio", "fitness")
 
@@ -33,10 +33,14 @@ class _LCRNetRegistration:
     solver = ""
 
     def _setup(self, checkpoint: str, device: str, threads: int, overlap_distance: float, normal_radius: float,
-               max_range: float | None, cache_size: int, score: str, icp_refine: list[float]) -> None:
+               max_range: float | None, cache_size: int, score: str, icp_refine: list[float],
+               icp_refine_voxel: float | None = None) -> None:
         self.icp_refine = [float(d) for d in icp_refine]
         if any(not d > 0 for d in self.icp_refine):
             raise ConfigError(f"{self.name}.icp_refine: correspondence distances must be > 0, got {list(icp_refine)}")
+        if icp_refine_voxel is not None and not icp_refine_voxel > 0:
+            raise ConfigError(f"{self.name}.icp_refine_voxel must be > 0 or null, got {icp_refine_voxel}")
+        self.icp_refine_voxel = icp_refine_voxel
         if score not in SCORES:
             raise ConfigError(f"{self.name}.score={score!r}; choices: {', '.join(SCORES)}")
         self.score_kind = score
@@ -77,13 +81,26 @@ class _LCRNetRegistration:
             entry.extra.update(points=pts, tree=cKDTree(pts), normals=np.asarray(pcd.normals).copy(), cloud=pcd)
         return entry.extra["points"], entry.extra["tree"], entry.extra["normals"]
 
-    def _refine(self, fa: common.ScanEntry, fb: common.ScanEntry, T: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Point-to-plane ICP from the network's pose, coarse to fine over `icp_refine` distances, on the
-        level-0 points. Kept only if it overlaps the target at least as well as the network's pose:
-        ICP from a wrong pose settles in a wrong minimum no better than where it started."""
-        for entry in (fa, fb):
-            self._geometry(entry)  # caches the level-0 cloud with its normals
-        source, target = fa.extra["cloud"], fb.extra["cloud"]
+    def _polish_clouds(self, fa: common.ScanEntry, fb: common.ScanEntry, source: Scan, target: Scan
+                       ) -> tuple[o3d.geometry.PointCloud, o3d.geometry.PointCloud]:
+        """The clouds the ICP polish runs on: the network's level-0 points (its 50 m crop), or with
+        `icp_refine_voxel` the whole scans voxelised as the `icp` plugin does (far walls pin a loop's
+        translation better than the crop; cached with the features)."""
+        if self.icp_refine_voxel is None:
+            for entry in (fa, fb):
+                self._geometry(entry)  # caches the level-0 cloud with its normals
+            return fa.extra["cloud"], fb.extra["cloud"]
+        key = ("scan_cloud", self.icp_refine_voxel, self.normal_radius)  # plugins of one model share entries
+        for entry, scan in ((fa, source), (fb, target)):
+            if key not in entry.extra:
+                entry.extra[key] = prepare(scan, self.icp_refine_voxel, self.normal_radius)
+        return fa.extra[key], fb.extra[key]
+
+    def _refine(self, source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T: np.ndarray
+                ) -> tuple[np.ndarray, bool]:
+        """Point-to-plane ICP from the network's pose, coarse to fine over `icp_refine` distances. Kept
+        only if it overlaps the target at least as well as the network's pose: ICP from a wrong pose
+        settles in a wrong minimum no better than where it started."""
         method = o3d.pipelines.registration.TransformationEstimationPointToPlane()
         criteria = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30)
         refined = T
@@ -113,7 +130,7 @@ class _LCRNetRegistration:
         refined = False
         if self.icp_refine:
             t_icp = time.perf_counter()
-            T, refined = self._refine(fa, fb, T)
+            T, refined = self._refine(*self._polish_clouds(fa, fb, source, target), T)
             out["timings"]["icp_refine"] = time.perf_counter() - t_icp
         n = len(out["corr_a"])
         inliers = int(mask.sum())
@@ -162,6 +179,8 @@ class LCRNetLGR(_LCRNetRegistration):
     icp_refine: correspondence distances (metres, coarse to fine) of a point-to-plane ICP polish of the
     network's pose on the level-0 points; empty: none (the paper's LGR alone). `fitness` then scores
     the polished pose; `confidence` and `inlier_ratio` stay the network's.
+    icp_refine_voxel: null polishes on the level-0 points (the network's crop); a size (metres) polishes
+    on the whole scans voxelised at it, as the `icp` plugin registers.
     """
 
     solver = "lgr"
@@ -170,9 +189,10 @@ class LCRNetLGR(_LCRNetRegistration):
                  inlier_threshold: float | None = None, refine_iters: int | None = None,
                  min_patch_matches: int = 3, overlap_distance: float = 0.6, normal_radius: float = 1.0,
                  max_range: float | None = None, score: str = "confidence", cache_size: int = 32,
-                 icp_refine: list[float] = []) -> None:  # noqa: B006 (a config default)
+                 icp_refine: list[float] = [],  # noqa: B006 (a config default)
+                 icp_refine_voxel: float | None = None) -> None:
         self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score,
-                    icp_refine)
+                    icp_refine, icp_refine_voxel)
         cfg = self._model.config
         self.inlier_threshold = float(cfg.inlier_threshold if inlier_threshold is None else inlier_threshold)
         self.refine_iters = int(cfg.refine_iters if refine_iters is None else refine_iters)
@@ -199,9 +219,10 @@ class LCRNetRANSAC(_LCRNetRegistration):
                  threshold: float | None = None, iterations: int | None = None, seed: int = 0,
                  overlap_distance: float = 0.6, normal_radius: float = 1.0, max_range: float | None = None,
                  score: str = "confidence", cache_size: int = 32,
-                 icp_refine: list[float] = []) -> None:  # noqa: B006 (a config default)
+                 icp_refine: list[float] = [],  # noqa: B006 (a config default)
+                 icp_refine_voxel: float | None = None) -> None:
         self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score,
-                    icp_refine)
+                    icp_refine, icp_refine_voxel)
         cfg = self._model.config
         self.threshold = float(cfg.ransac_threshold if threshold is None else threshold)
         self.iterations = int(cfg.ransac_iterations if iterations is None else iterations)

@@ -119,8 +119,11 @@ def test_linear_probe_trains_only_the_global_head_on_cached_features(folder, tmp
     changed = {k for k in before if not torch.equal(before[k], after[k])}
     assert changed and all(k.startswith("global_head.") for k in changed)
     epochs = rows(out / "epochs.csv")
-    assert "recall_at_1" in epochs[0]
-    assert float(epochs[-1]["loss_triplet"]) < float(epochs[0]["loss_triplet"])
+    assert epochs[0]["epoch"] == "0" and len(epochs) == 4  # the k-means head first, then 3 epochs
+    assert all(k in epochs[0] for k in ("auc", "f1max", "recall_at_1"))
+    aucs = [float(r["auc"]) for r in epochs]
+    assert summary["best_epoch"] == aucs.index(max(aucs))  # the first best by validation AUC
+    assert float(epochs[-1]["loss_triplet"]) < float(epochs[1]["loss_triplet"])
 
 
 @pytest.mark.parametrize("strategy", ["fine_tune", "end_to_end"])

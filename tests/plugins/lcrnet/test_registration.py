@@ -136,3 +136,27 @@ def test_icp_refine_polishes_a_close_estimate_and_stays_local(tiny_checkpoint, s
     assert se3.translation_error(plain.register(source, target).transform, close) < 1e-6
     with pytest.raises(ConfigError, match="icp_refine"):
         LCRNetRANSAC(checkpoint=tiny_checkpoint, icp_refine=[1.0, 0.0])
+
+
+def _ground_and_far_walls(rng: np.random.Generator) -> np.ndarray:
+    """Flat ground within 12 m (slides freely in x, y and yaw) and two walls 20-30 m away that pin them."""
+    r, a = 12.0 * np.sqrt(rng.random(6000)), rng.uniform(0, 2 * np.pi, 6000)
+    ground = np.c_[r * np.cos(a), r * np.sin(a), np.zeros(6000)]
+    wall_x = np.c_[np.full(3000, 25.0), rng.uniform(-10, 10, 3000), rng.uniform(0, 4, 3000)]
+    wall_y = np.c_[rng.uniform(-10, 10, 3000), np.full(3000, 22.0), rng.uniform(0, 4, 3000)]
+    return np.vstack([ground, wall_x, wall_y]).astype(np.float32)
+
+
+def test_icp_refine_on_the_whole_scan_uses_what_the_crop_leaves_out(tiny_checkpoint):
+    source = Scan(_ground_and_far_walls(np.random.default_rng(3)), index=200)
+    target = Scan(source.points.copy(), index=201)  # the same place: the truth is the identity
+    close = se3.make(se3.rot_z(np.radians(1.0)), [0.3, -0.25, 0.0])  # the network's estimate, a little off
+    errors = {}
+    for voxel in (None, 0.4):
+        reg = LCRNetLGR(checkpoint=tiny_checkpoint, max_range=15.0, icp_refine=[1.0, 0.5], icp_refine_voxel=voxel)
+        reg.solve = _solving_to(close)
+        errors[voxel] = float(np.linalg.norm(reg.register(source, target).transform[:3, 3]))
+    assert errors[None] > 0.2  # the cropped ground cannot say where along it the scans sit
+    assert errors[0.4] < 0.05
+    with pytest.raises(ConfigError, match="icp_refine_voxel"):
+        LCRNetLGR(checkpoint=tiny_checkpoint, icp_refine_voxel=0.0)
