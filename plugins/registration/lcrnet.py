@@ -99,8 +99,10 @@ class _LCRNetRegistration:
     def _refine(self, source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T: np.ndarray
                 ) -> tuple[np.ndarray, bool]:
         """Point-to-plane ICP from the network's pose, coarse to fine over `icp_refine` distances. Kept
-        only if it overlaps the target at least as well as the network's pose: ICP from a wrong pose
-        settles in a wrong minimum no better than where it started."""
+        only if it aligns at least as well as the network's pose by the alignment score (overlap share
+        discounted by RMS distance): ICP from a wrong pose settles in a wrong minimum no better than
+        where it started. The overlap share alone is not enough: within centimetres of the truth it
+        barely moves, and its noise discarded polishes that took loops from ~5 cm to ~1 cm."""
         method = o3d.pipelines.registration.TransformationEstimationPointToPlane()
         criteria = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30)
         refined = T
@@ -108,9 +110,11 @@ class _LCRNetRegistration:
             refined = np.array(o3d.pipelines.registration.registration_icp(
                 source, target, distance, refined, method, criteria).transformation)
         last = self.icp_refine[-1]
-        before = o3d.pipelines.registration.evaluate_registration(source, target, last, T).fitness
-        after = o3d.pipelines.registration.evaluate_registration(source, target, last, refined).fitness
-        return (refined, True) if after >= before else (T, False)
+        def score(pose: np.ndarray) -> float:
+            ev = o3d.pipelines.registration.evaluate_registration(source, target, last, pose)
+            return alignment_score(ev.fitness, ev.inlier_rmse, last)
+
+        return (refined, True) if score(refined) >= score(T) else (T, False)
 
     def solve(self, corr_a: torch.Tensor, corr_b: torch.Tensor, scores: torch.Tensor, corr_patch: torch.Tensor
               ) -> tuple[torch.Tensor, torch.Tensor]:

@@ -131,6 +131,9 @@ def test_icp_refine_polishes_a_close_estimate_and_stays_local(tiny_checkpoint, s
     result = reg.register(source, target)  # a polish, not a search: a wrong estimate stays wrong
     assert se3.translation_error(result.transform, truth) > 3.0
     assert se3.translation_error(result.transform, wrong) < 2.0
+    reg.solve = _solving_to(truth @ se3.make(se3.rot_z(np.radians(0.1)), [0.04, -0.03, 0.0]))
+    result = reg.register(source, target)  # centimetres off: the overlap share cannot improve, the RMS can
+    assert result.extras["icp_refined"] and se3.translation_error(result.transform, truth) < 0.02
     plain = LCRNetLGR(checkpoint=tiny_checkpoint)
     plain.solve = _solving_to(close)
     assert se3.translation_error(plain.register(source, target).transform, close) < 1e-6
