@@ -7,8 +7,9 @@ points), else a dense synthetic street pair. Weights are random: this measures c
 
 The per-keyframe stage (pyramid + KPEncoder) is also timed on the paths before issue 8's compiled
 kernels (`kpconv_kernels.disabled()`: torch grid subsampling, scipy KD-tree neighbours, KPConv in
-tensors), alternating with the default path in the same process, so `encoder_compiled_speedup` and
-`keyframe_stages` compare like with like. `keyframe_stages` splits the stage (subsampling,
+tensors), and with the compiled search's nearest-first rows (before session 5 the pyramid sorted
+every neighbourhood), alternating with the default path in the same process, so
+`encoder_compiled_speedup` and `keyframe_stages` compare like with like. `keyframe_stages` splits the stage (subsampling,
 neighbour search, encoder, global head) in CPU time (time.process_time: what the stage takes from
 the two cores the SLAM shares) and wall time, one torch thread. `numba_first_call_s`: what the
 compiled kernels cost on first use in a fresh process, with an empty kernel cache (compilation)
@@ -66,9 +67,9 @@ def load_config(config: str) -> ModelConfig:
     return ModelConfig.from_dict(yaml.safe_load(path.read_text()))
 
 
-def _stages_once(model: LCRNet, points: np.ndarray) -> dict[str, tuple[float, float]]:
+def _stages_once(model: LCRNet, points: np.ndarray, ordered: bool = False) -> dict[str, tuple[float, float]]:
     """(CPU s, wall s) of each part of `model.describe(model.pyramid(points))`, as build_pyramid and
-    the model run them."""
+    the model run them (ordered=True: the neighbour rows nearest first, as before session 5)."""
     cfg = model.config
     clock = lambda: (time.process_time(), time.perf_counter())  # noqa: E731
     marks = [clock()]
@@ -86,7 +87,8 @@ def _stages_once(model: LCRNet, points: np.ndarray) -> dict[str, tuple[float, fl
         if level < cfg.num_levels - 1:
             sets.append((levels[level + 1], lengths[level + 1]))
         found = grid_search.radius_neighbors_many(sets, levels[level], lengths[level],
-                                                  voxels[level] * cfg.radius_factor, cfg.neighbor_limits[level])
+                                                  voxels[level] * cfg.radius_factor, cfg.neighbor_limits[level],
+                                                  ordered=ordered)
         neighbors.append(found[0])
         subsampling.extend(found[1:])
     marks.append(clock())
@@ -101,18 +103,21 @@ def _stages_once(model: LCRNet, points: np.ndarray) -> dict[str, tuple[float, fl
 
 @torch.no_grad()
 def keyframe_stages(model: LCRNet, points: np.ndarray, repeats: int) -> dict:
-    """Median ms per stage, CPU and wall, on the compiled and the pre-issue-8 paths, alternating;
-    one torch thread, as the SLAM's LCR-Net plugins run (two threads on a loaded 2-core machine
-    spin-wait: CPU time several times the work)."""
-    runs: dict[str, list[dict]] = {"compiled": [], "before_issue_8": []}
+    """Median ms per stage, CPU and wall, on the compiled and the pre-issue-8 paths, and the compiled
+    one with nearest-first neighbour rows (the search before session 5), alternating; one torch
+    thread, as the SLAM's LCR-Net plugins run (two threads on a loaded 2-core machine spin-wait:
+    CPU time several times the work)."""
+    runs: dict[str, list[dict]] = {"compiled": [], "compiled_ordered_neighbours": [], "before_issue_8": []}
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         _stages_once(model, points)
+        _stages_once(model, points, ordered=True)
         with kpconv_kernels.disabled():
             _stages_once(model, points)
         for _ in range(repeats):
             runs["compiled"].append(_stages_once(model, points))
+            runs["compiled_ordered_neighbours"].append(_stages_once(model, points, ordered=True))
             with kpconv_kernels.disabled():
                 runs["before_issue_8"].append(_stages_once(model, points))
     finally:

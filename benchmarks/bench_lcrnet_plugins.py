@@ -6,8 +6,9 @@ Run: .venv/bin/python benchmarks/bench_lcrnet_plugins.py [--model small] [--larg
 Weights: weights/lcrnet_sim.pt when it exists, else a randomly initialised `--model` (cost only).
 Scans: two real KITTI scans from ../shared/data/kitti00_loops when present, else synthetic ones.
 Retrieval mode is also timed on the paths before issue 8's compiled kernels
-(`kpconv_kernels.disabled()`: torch grid subsampling, scipy KD-tree neighbours, KPConv in tensors),
-alternating with the default path in one process; `retrieval_mode_cpu_ms_per_scan` is the CPU time
+(`kpconv_kernels.disabled()`: torch grid subsampling, scipy KD-tree neighbours, KPConv in tensors)
+and with the pyramid's neighbour rows nearest first (`ordered_neighbours`, the search before
+session 5), alternating with the default path in one process; `retrieval_mode_cpu_ms_per_scan` is the CPU time
 (time.process_time) of the same calls: what a keyframe takes from the cores the SLAM shares;
 `registration_mode_cpu_ms_per_pair` that of the pairs, and `registration_vs_retrieval_cpu_ratio` the
 mode ratio in CPU time (wall time on a shared machine also counts the other jobs).
@@ -37,7 +38,7 @@ from _timing import median_time  # noqa: E402
 from lcr_core.geometry import solvers  # noqa: E402
 from lcr_core.lcrnet import checkpoint as ckpt_mod  # noqa: E402
 from lcr_core.lcrnet.model import LCRNet, ModelConfig  # noqa: E402
-from lcr_core.nn import kpconv_kernels  # noqa: E402
+from lcr_core.nn import grid_search, kpconv_kernels  # noqa: E402
 from lcr_core.types import Scan  # noqa: E402
 from plugins import lcrnet_common as common  # noqa: E402
 from plugins.registration.lcrnet import LCRNetLGR  # noqa: E402
@@ -70,6 +71,17 @@ def _checkpoint(model: str, tmp: Path, path: str | None = None) -> tuple[str, st
     return str(path), f"random {model}"
 
 
+@contextlib.contextmanager
+def ordered_neighbours():
+    """The pyramid's neighbour rows nearest first, as before session 5 (same sets, a sort per row)."""
+    unordered = grid_search.radius_neighbors_many
+    grid_search.radius_neighbors_many = lambda *args, ordered=True: unordered(*args, ordered=True)
+    try:
+        yield
+    finally:
+        grid_search.radius_neighbors_many = unordered
+
+
 def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> dict:
     """Fresh Scan objects every time, so no cached encoder output is reused."""
     retrieval = LCRNetRetrieval(checkpoint=checkpoint, cache_size=0)
@@ -89,11 +101,17 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
     sa, sb = Scan(a), Scan(b)
     cached.register(sa, sb)
     again, _ = median_time(lambda: cached.register(sa, sb), repeat)
-    fast, tensor, fast_cpu, tensor_cpu = [], [], [], []
-    for _ in range(repeat):  # alternating, so machine load hits both alike
+    fast, tensor, fast_cpu, tensor_cpu, ordered, ordered_cpu = [], [], [], [], [], []
+    with ordered_neighbours():
+        retrieval.describe(Scan(a))  # warm-up of the ordered search's kernel
+    for _ in range(repeat):  # alternating, so machine load hits all alike
         cpu = time.process_time()
         fast.append(median_time(lambda: retrieval.describe(Scan(a)), 1)[0])
         fast_cpu.append(time.process_time() - cpu)
+        with ordered_neighbours():
+            cpu = time.process_time()
+            ordered.append(median_time(lambda: retrieval.describe(Scan(a)), 1)[0])
+            ordered_cpu.append(time.process_time() - cpu)
         with kpconv_kernels.disabled():
             cpu = time.process_time()
             tensor.append(median_time(lambda: retrieval.describe(Scan(a)), 1)[0])
@@ -107,6 +125,9 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
             "registration_mode_cpu_ms_per_pair": statistics.median(register_cpu) * 1e3,
             # the same ratio in CPU time: less sensitive to other jobs on the machine than wall time
             "registration_vs_retrieval_cpu_ratio": statistics.median(register_cpu) / statistics.median(fast_cpu),
+            "retrieval_mode_alternating_ms_per_scan": statistics.median(fast) * 1e3,
+            "retrieval_mode_ordered_neighbours_ms_per_scan": statistics.median(ordered) * 1e3,
+            "retrieval_mode_ordered_neighbours_cpu_ms_per_scan": statistics.median(ordered_cpu) * 1e3,
             "retrieval_mode_tensor_path_ms_per_scan": statistics.median(tensor) * 1e3,
             "retrieval_mode_compiled_speedup": statistics.median(tensor) / statistics.median(fast),
             "registration_cached_features_ms_per_pair": again * 1e3,

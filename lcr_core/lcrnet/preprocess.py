@@ -2,9 +2,11 @@
 
 Level 0 is the input voxelised at `voxel_size`; level l+1 is grid-subsampled at twice level l's
 voxel. Per level: neighbours within `radii[l]` (level l -> level l), subsampling neighbours
-(level l+1 queries -> level l supports, radius `radii[l]`) and nearest-upsampling indices
-(level l queries -> level l+1). Only the decoder reads the upsampling indices, so a pyramid may be
-built without them (retrieval mode) and computes them on first use (`upsampling_indices`).
+(level l+1 queries -> level l supports, radius `radii[l]`), both the nearest `limit` of a ball
+but in no particular order within a row (their consumers sum or max over it), and
+nearest-upsampling indices (level l queries -> level l+1). Only the decoder reads the upsampling
+indices, so a pyramid may be built without them (retrieval mode) and computes them on first use
+(`upsampling_indices`).
 """
 
 from __future__ import annotations
@@ -89,10 +91,12 @@ def build_pyramid(clouds: list, voxel_size: float = 0.3, num_levels: int = 4,
     neighbors, subsampling = [], []
     for level in range(num_levels):
         # Both neighbourhoods of a level search its points with one radius and limit: one cell grid
-        # (or KD-tree without the compiled kernels).
+        # (or KD-tree without the compiled kernels). KPConv and max-pooling only sum or max over a
+        # row, so the rows need the right sets, not nearest-first order (which costs a sort per row).
         p, n = points[level], lengths[level]
         sets = [(p, n)] + ([(points[level + 1], lengths[level + 1])] if level < num_levels - 1 else [])
-        found = grid_search.radius_neighbors_many(sets, p, n, voxels[level] * radius_factor, limits[level])
+        found = grid_search.radius_neighbors_many(sets, p, n, voxels[level] * radius_factor, limits[level],
+                                                  ordered=False)
         neighbors.append(found[0])
         subsampling.extend(found[1:])
     up = _upsampling(points, lengths) if upsampling else None

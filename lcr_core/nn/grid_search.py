@@ -7,7 +7,8 @@ query's, without a tree's descent and heap (scipy's cKDTree spent ~2 us per quer
 what the tensor / KD-tree versions in `lcr_core.nn.ops` give:
 - the search keeps the supports at squared distance (float64, as cKDTree computes it) strictly below
   radius^2, the `limit` nearest, nearest first (equal distances by lower index: cKDTree leaves that
-  order unspecified, so only exact ties may differ), padded with len(supports);
+  order unspecified, so only exact ties may differ), padded with len(supports); or, for the
+  pyramid's neighbourhoods (`ordered=False`), the same sets in no particular order;
 - subsampling yields the same barycentres, bit for bit, in the same order (cloud, then voxel key),
   the points of a voxel summed in input order as `index_add_` does.
 """
@@ -18,6 +19,7 @@ import numpy as np
 import torch
 
 from lcr_core.nn import kpconv_kernels, ops
+from lcr_core.nn.grid_ball import radius_sets
 from lcr_core.nn.grid_knn import CELLS_PER_RADIUS, MAX_CELLS, radius_knn
 
 try:
@@ -94,11 +96,16 @@ def _cpu(*tensors: Tensor) -> bool:
 
 
 def radius_neighbors_many(query_sets: list[tuple[Tensor, Tensor]], supports: Tensor, s_lengths: Tensor,
-                          radius: float, limit: int) -> list[Tensor]:
+                          radius: float, limit: int, ordered: bool = True) -> list[Tensor]:
     """`ops.radius_neighbors_many` (same signature and results) on the cell grid when it may run
-    (a finite radius > 0: the grid's cells are sized by it)."""
+    (a finite radius > 0: the grid's cells are sized by it).
+
+    ordered=False: the same neighbour sets, each row in no particular order (real neighbours first,
+    then the padding) and found faster (no sort per row); for consumers that sum or max over a row
+    (KPConv, max-pooling), not for any that reads column 0 as the nearest."""
     if not available() or not _cpu(supports, *(q for q, _ in query_sets)) or not 0.0 < radius < np.inf:
         return ops.radius_neighbors_many(query_sets, supports, s_lengths, radius, limit)
+    search = radius_knn if ordered else radius_sets
     n_total = len(supports)
     s_off = [0, *np.cumsum(s_lengths.numpy()).tolist()]
     q_offs = [[0, *np.cumsum(q_len.numpy()).tolist()] for _, q_len in query_sets]
@@ -107,7 +114,7 @@ def radius_neighbors_many(query_sets: list[tuple[Tensor, Tensor]], supports: Ten
         s = supports[s_off[b]:s_off[b + 1]].detach().numpy()
         qs = [q[off[b]:off[b + 1]].detach() for (q, _), off in zip(query_sets, q_offs)]
         q_all = qs[0] if len(qs) == 1 else torch.cat(qs, 0)
-        idx = torch.from_numpy(radius_knn(np.ascontiguousarray(q_all.numpy()), np.ascontiguousarray(s),
+        idx = torch.from_numpy(search(np.ascontiguousarray(q_all.numpy()), np.ascontiguousarray(s),
                                           float(radius), int(limit), CELLS_PER_RADIUS, MAX_CELLS,
                                           s_off[b], n_total))
         for out, part in zip(parts, torch.split(idx, [len(q) for q in qs])):

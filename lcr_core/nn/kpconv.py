@@ -81,6 +81,18 @@ class KPConv(nn.Module):
         self.weights = nn.Parameter(torch.empty(kernel_size, in_dim, out_dim))
         nn.init.kaiming_uniform_(self.weights.view(kernel_size * in_dim, out_dim).T, a=math.sqrt(5))
 
+    def _weights_by_output(self) -> Tensor:
+        """The weights as a contiguous (out, K * in) matrix, for inference: the GEMM torch picks for
+        F.linear then runs narrow outputs (8, 16 channels) up to 2x faster than the (K * in, out)
+        product, wide ones as fast. Kept while the weights are unchanged (same storage, version)."""
+        w = self.weights
+        key = (w.data_ptr(), w._version, w.device, w.dtype)
+        cached = self.__dict__.get("_by_output")
+        if cached is None or cached[0] != key:
+            cached = (key, w.detach().reshape(-1, self.out_dim).T.contiguous())
+            self.__dict__["_by_output"] = cached
+        return cached[1]
+
     def influence(self, q_points: Tensor, s_points: Tensor, neighbors: Tensor) -> Tensor:
         """(M, H, K) linear influence of every neighbour on every kernel point. Convolutions with the
         same neighbourhood, radius and sigma share it (the kernel layout is fixed), so callers may
@@ -124,7 +136,10 @@ class KPConv(nn.Module):
             else:
                 nf = gather_padded(s_feats, neighbors)  # (M, H, C)
                 weighted = torch.matmul(dense.transpose(1, 2), nf)  # (M, K, C)
-        out = weighted.reshape(m, k * self.in_dim) @ self.weights.reshape(k * self.in_dim, self.out_dim)
+        if torch.is_grad_enabled() and self.weights.requires_grad:
+            out = weighted.reshape(m, k * self.in_dim) @ self.weights.reshape(k * self.in_dim, self.out_dim)
+        else:
+            out = torch.nn.functional.linear(weighted.reshape(m, k * self.in_dim), self._weights_by_output())
         if isinstance(influence, Influence):
             if influence.count is None:  # shared by the convolutions of the neighbourhood
                 influence.count = (neighbors < len(s_points)).sum(1, keepdim=True).clamp(min=1).float()

@@ -336,3 +336,90 @@ def test_compiled_group_norm_and_max_pool_equal_the_tensor_ops(monkeypatch):
     for got, ref in zip(fused + [with_shortcut], want + [want_shortcut]):
         assert _rel(got, ref) < 1e-5
     assert torch.equal(pooled, want_pooled)
+
+
+@compiled
+def test_unordered_search_keeps_the_sets_of_the_ordered_one_even_with_ties():
+    """The pyramid's search (ordered=False) skips the nearest-first sort: every row must still hold
+    the rule's set (the `limit` nearest, ties by lower index), real neighbours before the padding."""
+    rng = np.random.default_rng(12)
+    lattice = np.stack(np.meshgrid(*[np.arange(6.0)] * 3, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+    jitter = rng.uniform(-5, 5, (600, 3)).astype(np.float32)
+    points, lengths = ops.stack_clouds([lattice, jitter])
+    sub, sub_len = grid_search.grid_subsample(points, lengths, 1.7)
+    sets = [(points, lengths), (sub, sub_len)]
+    truncated = 0
+    for radius, limit in ((1.0, 4), (1.5, 9), (2.2, 30), (3.0, 1)):
+        ordered = grid_search.radius_neighbors_many(sets, points, lengths, radius, limit)
+        unordered = grid_search.radius_neighbors_many(sets, points, lengths, radius, limit, ordered=False)
+        for (queries, q_len), a, b in zip(sets, ordered, unordered):
+            assert b.shape == a.shape and b.dtype == torch.long
+            assert torch.equal(a.sort(1)[0], b.sort(1)[0])
+            real = b < len(points)
+            assert torch.equal(real, real.sort(1, descending=True)[0])  # no padding before a real one
+            q_off, s_off = [0, *np.cumsum(q_len.numpy())], [0, *np.cumsum(lengths.numpy())]
+            for c in range(2):  # and against the rule itself
+                want = _brute_force_neighbours(queries[q_off[c]:q_off[c + 1]].numpy(),
+                                               points[s_off[c]:s_off[c + 1]].numpy(), radius, limit)
+                want = np.where(want < lengths[c].item(), want + s_off[c], len(points))
+                assert np.array_equal(np.sort(b[q_off[c]:q_off[c + 1]].numpy(), 1), np.sort(want, 1))
+            truncated += int(real.all(1).sum())
+            if limit > 1:
+                assert not torch.equal(a, b)  # the test sees rows in another order than nearest first
+    assert truncated > 500  # rows cut by the limit: the histogram selection ran, not only short rows
+
+
+def _pyramid_ordered(monkeypatch, points: np.ndarray, model):
+    """The pyramid as built before the unordered search: nearest-first rows."""
+    many = grid_search.radius_neighbors_many
+    with monkeypatch.context() as m:
+        m.setattr(grid_search, "radius_neighbors_many", lambda *a, ordered=True: many(*a, ordered=True))
+        return model.pyramid(points)
+
+
+@compiled
+def test_pyramid_rows_are_the_nearest_first_sets_and_encode_the_same(monkeypatch):
+    if WEIGHTS.is_file():
+        model = checkpoint.load(WEIGHTS).eval()
+    else:
+        from lcr_core.lcrnet.model import LCRNet
+        from tests.lcrnet.model_fixtures import model_config
+
+        torch.manual_seed(0)
+        model = LCRNet(model_config("tiny")).eval()
+    points = _jittered_scan()
+    with torch.no_grad():
+        fast_pyr = model.pyramid(points)
+        slow_pyr = _pyramid_ordered(monkeypatch, points, model)
+        fast = model.encode(fast_pyr, dense=True)
+        slow = model.encode(slow_pyr, dense=True)
+    assert len(fast_pyr.points[0]) > 1000
+    reordered = 0
+    for x, y in zip(fast_pyr.neighbors + fast_pyr.subsampling, slow_pyr.neighbors + slow_pyr.subsampling):
+        assert torch.equal(x.sort(1)[0], y.sort(1)[0])
+        reordered += int((x != y).any(1).sum())
+    assert reordered > 1000
+    assert _rel(fast.coarse_feats, slow.coarse_feats) < 1e-4
+    assert _rel(fast.dense, slow.dense) < 1e-4
+    assert _rel(fast.descriptor, slow.descriptor) < 1e-4
+
+
+def test_kpconv_inference_product_equals_the_autograd_one():
+    """Without autograd the kernel-weight product runs as F.linear on a transposed copy of the
+    weights: the same values as the product training differentiates."""
+    g = torch.Generator().manual_seed(13)
+    s = torch.rand(500, 3, generator=g) * 5.0
+    n = torch.tensor([500])
+    q, m = ops.grid_subsample(s, n, 0.9)
+    nb = ops.radius_neighbors(q, s, m, n, 1.5, 16)
+    for c_in, c_out in ((8, 8), (16, 16), (12, 5)):
+        conv = KPConv(c_in, c_out, radius=1.5, sigma=0.8)
+        f = torch.randn(500, c_in, generator=g)
+        with torch.no_grad():
+            fast = conv(q, s, f, nb)
+        trained = conv(q, s, f, nb)
+        assert trained.requires_grad and not fast.requires_grad
+        assert _rel(fast, trained.detach()) < 1e-5
+        with torch.no_grad():  # an optimiser step updates the weights in place: no stale copy
+            conv.weights.mul_(-2.0)
+            assert _rel(conv(q, s, f, nb), -2.0 * fast) < 1e-5
