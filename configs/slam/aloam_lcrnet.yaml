@@ -5,13 +5,14 @@
 # (score: fitness). The paper's score, the mean assignment score, does not separate right from wrong
 # registrations for the sim weights (right ~0.06-0.13, wrong up to 0.12); `score: confidence` brings it back.
 # Thresholds from `lcr calibrate --presets sim-town-00,sim-suburb-00,sim-tunnel-00 --spacing 8
-# --max-pairs 40 --exclude-recent 25 aloam_lcrnet dataset.azimuths=1024` (training sequences):
-#   loop closing: min_score 0.4072 at precision 1.0, recall 0.84 (120 pairs, 56 right);
-#   relocalization (--stage relocalization --max-degeneracy 0.05): rho_r 0.3675 at precision 1.0,
-#   recall 0.91 (120 pairs, 78 right, 28 degenerate ones rejected).
-# rho_s (squared L2 on unit descriptors, 0..4) printed 0.265 at the best F1 (0.62; true revisits
-# 0.01-0.41, median 0.13) for the session-3 global head: kept loose on purpose, registration decides
-# (SLAM_NOTES). Rerun the calibration when the weights change.
+# --max-pairs 40 --exclude-recent 25 aloam_lcrnet dataset.azimuths=1024` (training sequences; session 5:
+# the shipped head and the polish kept by the alignment score):
+#   loop closing: min_score 0.3795 at precision 1.0, recall 0.89 (120 pairs, 56 right); 0.41 (the
+#   session-3 value, precision 1.0 there at recall 0.84) is kept, stricter;
+#   relocalization (--stage relocalization --max-degeneracy 0.05): rho_r 0.4125 at precision 1.0,
+#   recall 0.74 (120 pairs, 82 right, 28 degenerate ones rejected); session 3's 0.37 now admits one wrong.
+# rho_s (squared L2 on unit descriptors, 0..4) printed 0.122 at the best F1 (0.74): kept loose on
+# purpose, registration decides (SLAM_NOTES). Rerun the calibration when the weights change.
 defaults:
   - base
   - odometry: aloam
@@ -23,7 +24,7 @@ registration:
   score: fitness
 relocalization:
   enabled: true
-  rho_r: 0.37
+  rho_r: 0.41
   rho_s: 0.8            # loose: the registration score decides
   max_degeneracy: 0.05  # as loop closing: a tunnel's slide fits any offset along it
 loop_closing:

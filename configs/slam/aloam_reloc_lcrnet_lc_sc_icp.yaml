@@ -9,7 +9,7 @@ defaults:
 output_dir: outputs/aloam_reloc_lcrnet_lc_sc_icp
 relocalization:
   enabled: true
-  rho_r: 0.37           # LCR-Net registered as in aloam_lcrnet.yaml (ICP polish, fitness score)
+  rho_r: 0.41           # LCR-Net registered as in aloam_lcrnet.yaml (ICP polish, fitness score)
   rho_s: 0.8
   max_degeneracy: 0.05
   registration:
