@@ -46,7 +46,8 @@ def retrieval_val_scans(places: td.PlaceIndex, per_sequence: int | None) -> np.n
 
 @torch.no_grad()
 def encoder_features(model: LCRNet, places: td.PlaceIndex, scans: np.ndarray, device) -> list[torch.Tensor]:
-    """Last-level encoder features of each scan (a frozen backbone needs them only once)."""
+    """Last-level encoder features of each scan, in fp16 as the probe caches its training scans' (a
+    frozen backbone needs them only once)."""
     model.eval()
     out = []
     for g in scans:
@@ -63,14 +64,9 @@ def validate_retrieval(model: LCRNet, places: td.PlaceIndex, scans: np.ndarray, 
     AUC, F1max and Recall@1 (as `lcr eval retrieval` computes them), and their means over the
     sequences with queries. `features` (aligned with `scans`) skip the encoder."""
     model.eval()
-    desc = []
-    for k, g in enumerate(scans):
-        if features is not None:
-            feats = features[k].float().to(device)
-        else:
-            s, f = places.scans[g]
-            feats = model.encoder(model.pyramid(places.sequences[s].points(int(f))).to(device))[-1]
-        desc.append(model.global_head(feats)[0].float().cpu())
+    if features is None:
+        features = encoder_features(model, places, scans, device)
+    desc = [model.global_head(f.float().to(device))[0].float().cpu() for f in features]
     metrics: dict = {}
     means: dict[str, list[float]] = {k: [] for k in RETRIEVAL_METRICS}
     total = 0
