@@ -37,7 +37,7 @@ QUICK: dict[str, dict] = {
     "bench_classic": {"keys": 2000, "nodes": 2000},
     "bench_odometry": {"repeats": 1},
     "bench_sim": {"repeats": 3},
-    "bench_lcrnet": {"repeats": 1},
+    "bench_lcrnet": {"repeats": 1, "threads": 1},  # as the plugins run: 2 threads on 2 loaded cores spin-wait
 }
 
 
@@ -147,7 +147,7 @@ TARGETS = [
     Target("LCR-Net retrieval mode per scan (plugins)",
            lambda r: _get(r, "bench_lcrnet_plugins", "retrieval_mode_ms_per_scan"), "reported (paper: 50 ms, GPU)",
            None, "ms"),
-    Target("LCR-Net one pair from scratch / retrieval per scan (model)",
+    Target("LCR-Net one pair from scratch / retrieval per scan (model, 1 torch thread)",
            _ratio(("bench_lcrnet", "pair_from_scratch_s"), ("bench_lcrnet", "retrieval_s_per_scan")), ">= 6x",
            lambda v: v >= 6.0, "x"),
     Target("LGR vs RANSAC, same matches (solvers, 1 torch thread)",
