@@ -1,12 +1,16 @@
 # The paper's system: A-LOAM front-end, LCR-Net relocalization of degenerated keyframes and LCR-Net
 # loop closing (NetVLAD retrieval, registration with LGR), iSAM2 back-end.
-# Registration: LGR's pose polished by point-to-plane ICP on the network's level-0 points
-# (icp_refine: loop edges 28 -> 5 mm median error on sim-demo), scored like the classical plugins
-# (score: fitness). The paper's score, the mean assignment score, does not separate right from wrong
-# registrations for the sim weights (right ~0.06-0.13, wrong up to 0.12); `score: confidence` brings it back.
+# Registration: LGR's pose polished by point-to-plane ICP on the whole scans voxelised at 0.4 m
+# (icp_refine from 3 m down to 1 m, Scan Context + ICP's schedule; kept only when the alignment score
+# rises), scored like the classical plugins (score: fitness). Session 6: chosen over the level-0 polish
+# [1.0, 0.5] on the held-out suburb (APE 0.0465 -> 0.0432 m), then run unchanged on the other three:
+# sim-demo 0.0155 -> 0.0150, town-01 0.127 -> 0.124, tunnel-02 3.18 -> 3.18 m (README). The paper's
+# score, the mean assignment score, does not separate right from wrong registrations for the sim
+# weights (right ~0.06-0.13, wrong up to 0.12); `score: confidence` brings it back.
 # Thresholds from `lcr calibrate --presets sim-town-00,sim-suburb-00,sim-tunnel-00 --spacing 8
 # --max-pairs 40 --exclude-recent 25 aloam_lcrnet dataset.azimuths=1024` (training sequences; session 5:
-# the shipped head and the polish kept by the alignment score):
+# the shipped head and the level-0 polish kept by the alignment score; with the whole-scan polish
+# above: min_score 0.3821 at precision 1.0, recall 0.85; rho_r 0.391 at precision 1.0):
 #   loop closing: min_score 0.3795 at precision 1.0, recall 0.89 (120 pairs, 56 right); 0.41 (the
 #   session-3 value, precision 1.0 there at recall 0.84) is kept, stricter;
 #   relocalization (--stage relocalization --max-degeneracy 0.05): rho_r 0.4125 at precision 1.0,
@@ -20,7 +24,8 @@ defaults:
   - registration: lcrnet_lgr
 output_dir: outputs/aloam_lcrnet
 registration:
-  icp_refine: [1.0, 0.5]
+  icp_refine: [3.0, 1.5, 1.0]
+  icp_refine_voxel: 0.4
   score: fitness
 relocalization:
   enabled: true

@@ -36,7 +36,7 @@ def test_lcr_register_prints_the_contract_json(tiny_checkpoint, capsys):
 # 5 deg, RTE 1.63 m); strict, so this turns red the day a better checkpoint registers it (then drop
 # the marker). With the ICP polish the SLAM configs use (icp_refine) it registers (RRE 0.4 deg).
 _MISSED = {("LCRNetLGR", 958, False)}
-_ICP = [1.0, 0.5]  # configs/slam/*lcrnet*.yaml: registration.icp_refine
+_ICP = {"icp_refine": [3.0, 1.5, 1.0], "icp_refine_voxel": 0.4}  # configs/slam/aloam_lcrnet.yaml: registration
 
 
 def _cases():
@@ -51,7 +51,7 @@ def _cases():
 @pytest.mark.parametrize("plugin, source, refine", _cases())
 def test_trained_weights_register_the_kitti_loops(plugin, source, refine):
     # max_range as in configs/registration/lcrnet_*.yaml
-    reg = plugin(checkpoint=str(WEIGHTS), max_range=50.0, icp_refine=_ICP if refine else [])
+    reg = plugin(checkpoint=str(WEIGHTS), max_range=50.0, **(_ICP if refine else {}))
     _, target, truth = next(p for p in kitti_loops.pairs() if p[0] == source)
     result = reg.register(kitti_loops.scan(source), kitti_loops.scan(target))
     rre, rte = se3.rotation_error_deg(result.transform, truth), se3.translation_error(result.transform, truth)
