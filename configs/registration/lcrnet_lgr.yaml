@@ -12,3 +12,5 @@ normal_radius: 1.0
 max_range: 50.0         # metres (null: all points): weights/lcrnet_sim.pt was trained on scans cropped to 50 m
 score: confidence       # confidence (the paper: mean assignment score of the inliers) | inlier_ratio
 cache_size: 32
+ransac_fallback: null   # a score: below it, RANSAC over the same correspondences is tried too (best score wins)
+ransac_iterations: null # the fallback's samples; null: the checkpoint's model config (50000)

@@ -31,6 +31,7 @@ class _LCRNetRegistration:
 
     needs_initial_guess = False  # a global method: the caller's guess is ignored
     solver = ""
+    ransac_fallback: float | None = None
 
     def _setup(self, checkpoint: str, device: str, threads: int, overlap_distance: float, normal_radius: float,
                max_range: float | None, cache_size: int, score: str, icp_refine: list[float],
@@ -126,28 +127,41 @@ class _LCRNetRegistration:
         fa, fb = self.entry(source), self.entry(target)
         t_encode = time.perf_counter() - start
         out = self.model.match(fa.features, fb.features, solve=False)
-        t_solve = time.perf_counter()
-        T_t, mask = self.solve(out["corr_a"], out["corr_b"], out["corr_scores"], out["corr_patch"])
-        t_solve = time.perf_counter() - t_solve
+        timings = {**out["timings"], "encode": t_encode}
+        pose = self._pose(fa, fb, source, target, out, self.solver, self.solve, timings, "")
+        if self.ransac_fallback is not None and pose["score"] < self.ransac_fallback:
+            # LGR's hypotheses come from matched patches; where few patches match right (large yaw, little
+            # overlap) the right correspondences are spread over many patches and only a global
+            # consensus over all of them finds the pose.
+            alt = self._pose(fa, fb, source, target, out, "ransac", self._ransac, timings, "_fallback")
+            pose = alt if alt["score"] > pose["score"] else pose
+        n = len(out["corr_a"])
+        extras = {**pose["extras"], "solver": pose["solver"], "node_correspondences": int(len(out["node_corr"])),
+                  "timings": timings}
+        return RegistrationResult(transform=pose["T"], score=float(np.clip(pose["score"], 0.0, 1.0)),
+                                  correspondences=n, inliers=pose["inliers"], seconds=time.perf_counter() - start,
+                                  min_eigenvalue=extras.pop("min_eigenvalue"), extras=extras)
+
+    def _pose(self, fa, fb, source: Scan, target: Scan, out: dict, solver: str, solve, timings: dict,
+              tag: str) -> dict:
+        """One estimator's pose over the dense correspondences, ICP-polished and scored (timings keyed
+        solver{tag}, icp_refine{tag})."""
+        t0 = time.perf_counter()
+        T_t, mask = solve(out["corr_a"], out["corr_b"], out["corr_scores"], out["corr_patch"])
+        timings[f"solver{tag}"] = time.perf_counter() - t0
         T = T_t.double().cpu().numpy()
         T = se3.make(se3.orthonormalize(T[:3, :3]), T[:3, 3])
         refined = False
         if self.icp_refine:
-            t_icp = time.perf_counter()
+            t0 = time.perf_counter()
             T, refined = self._refine(*self._polish_clouds(fa, fb, source, target), T)
-            out["timings"]["icp_refine"] = time.perf_counter() - t_icp
-        n = len(out["corr_a"])
-        inliers = int(mask.sum())
-        confidence = solvers.reliability_score(out["corr_scores"], mask)
-        ratio = inliers / n if n else 0.0
-        extras = {"solver": self.solver, "confidence": confidence, "inlier_ratio": ratio,
-                  "timings": {**out["timings"], "encode": t_encode, "solver": t_solve},
-                  "node_correspondences": int(len(out["node_corr"])), "icp_refined": refined}
-        extras.update(self._assess(fa, fb, T))
-        score = {"confidence": confidence, "inlier_ratio": ratio, "fitness": extras["aligned_score"]}[self.score_kind]
-        return RegistrationResult(transform=T, score=float(np.clip(score, 0.0, 1.0)), correspondences=n,
-                                  inliers=inliers, seconds=time.perf_counter() - start,
-                                  min_eigenvalue=extras.pop("min_eigenvalue"), extras=extras)
+            timings[f"icp_refine{tag}"] = time.perf_counter() - t0
+        n, inliers = len(out["corr_a"]), int(mask.sum())
+        extras = {"confidence": solvers.reliability_score(out["corr_scores"], mask),
+                  "inlier_ratio": inliers / n if n else 0.0, "icp_refined": refined, **self._assess(fa, fb, T)}
+        score = {"confidence": extras["confidence"], "inlier_ratio": extras["inlier_ratio"],
+                 "fitness": extras["aligned_score"]}[self.score_kind]
+        return {"T": T, "score": score, "inliers": inliers, "solver": solver, "extras": extras}
 
     def _assess(self, fa: common.ScanEntry, fb: common.ScanEntry, T: np.ndarray) -> dict:
         src, _, _ = self._geometry(fa)
@@ -185,6 +199,9 @@ class LCRNetLGR(_LCRNetRegistration):
     the polished pose; `confidence` and `inlier_ratio` stay the network's.
     icp_refine_voxel: null polishes on the level-0 points (the network's crop); a size (metres) polishes
     on the whole scans voxelised at it, as the `icp` plugin registers.
+    ransac_fallback: null: LGR alone; a score: when LGR's pose scores below it, RANSAC over the same
+    correspondences (the checkpoint's threshold, `ransac_iterations` samples) is polished and scored
+    too, and the higher score wins (extras `solver` says which).
     """
 
     solver = "lgr"
@@ -194,10 +211,17 @@ class LCRNetLGR(_LCRNetRegistration):
                  min_patch_matches: int = 3, overlap_distance: float = 0.6, normal_radius: float = 1.0,
                  max_range: float | None = None, score: str = "confidence", cache_size: int = 32,
                  icp_refine: list[float] = [],  # noqa: B006 (a config default)
-                 icp_refine_voxel: float | None = None) -> None:
+                 icp_refine_voxel: float | None = None, ransac_fallback: float | None = None,
+                 ransac_iterations: int | None = None, seed: int = 0) -> None:
         self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score,
                     icp_refine, icp_refine_voxel)
         cfg = self._model.config
+        self.ransac_fallback = None if ransac_fallback is None else float(ransac_fallback)
+        self.ransac_threshold = float(cfg.ransac_threshold)
+        self.ransac_iterations = int(cfg.ransac_iterations if ransac_iterations is None else ransac_iterations)
+        self.seed = seed
+        if self.ransac_iterations < 1:
+            raise ConfigError(f"lcrnet_lgr.ransac_iterations must be >= 1, got {self.ransac_iterations}")
         self.inlier_threshold = float(cfg.inlier_threshold if inlier_threshold is None else inlier_threshold)
         self.refine_iters = int(cfg.refine_iters if refine_iters is None else refine_iters)
         self.min_patch_matches = min_patch_matches
@@ -210,6 +234,11 @@ class LCRNetLGR(_LCRNetRegistration):
         T, _, mask = solvers.lgr(corr_a, corr_b, scores, corr_patch, inlier_threshold=self.inlier_threshold,
                                  refine_iters=self.refine_iters, min_patch_matches=self.min_patch_matches,
                                  return_inliers=True)
+        return T, mask
+
+    def _ransac(self, corr_a, corr_b, scores, corr_patch):
+        T, _, mask = solvers.ransac(corr_a, corr_b, threshold=self.ransac_threshold,
+                                    iterations=self.ransac_iterations, seed=self.seed, return_inliers=True)
         return T, mask
 
 

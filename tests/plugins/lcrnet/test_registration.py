@@ -141,6 +141,24 @@ def test_icp_refine_polishes_a_close_estimate_and_stays_local(tiny_checkpoint, s
         LCRNetRANSAC(checkpoint=tiny_checkpoint, icp_refine=[1.0, 0.0])
 
 
+def test_ransac_fallback_replaces_a_low_scoring_lgr_pose(tiny_checkpoint, shifted):
+    source, target, truth = shifted
+    wrong = truth @ se3.make(se3.rot_z(np.radians(90.0)), [6.0, 0.0, 0.0])
+    reg = LCRNetLGR(checkpoint=tiny_checkpoint, score="fitness", ransac_fallback=0.5, ransac_iterations=2000)
+    reg.solve = _solving_to(wrong)
+    result = reg.register(source, target)
+    assert result.extras["solver"] == "ransac" and "solver_fallback" in result.extras["timings"]
+    assert se3.translation_error(result.transform, truth) < 0.05 and result.score > 0.5
+    reg.solve = _solving_to(truth)  # a good LGR pose: no second estimator runs
+    result = reg.register(source, target)
+    assert result.extras["solver"] == "lgr" and "solver_fallback" not in result.extras["timings"]
+    plain = LCRNetLGR(checkpoint=tiny_checkpoint, score="fitness")
+    plain.solve = _solving_to(wrong)
+    assert se3.translation_error(plain.register(source, target).transform, wrong) < 1e-6
+    with pytest.raises(ConfigError, match="ransac_iterations"):
+        LCRNetLGR(checkpoint=tiny_checkpoint, ransac_iterations=0)
+
+
 def _ground_and_far_walls(rng: np.random.Generator) -> np.ndarray:
     """Flat ground within 12 m (slides freely in x, y and yaw) and two walls 20-30 m away that pin them."""
     r, a = 12.0 * np.sqrt(rng.random(6000)), rng.uniform(0, 2 * np.pi, 6000)
