@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from lcr_core import se3
+from lcr_core import config, se3
 from lcr_core.errors import ConfigError
 from lcr_core.geometry import solvers
 from lcr_core.registry import load_registry
@@ -157,6 +157,16 @@ def test_ransac_fallback_replaces_a_low_scoring_lgr_pose(tiny_checkpoint, shifte
     assert se3.translation_error(plain.register(source, target).transform, wrong) < 1e-6
     with pytest.raises(ConfigError, match="ransac_iterations"):
         LCRNetLGR(checkpoint=tiny_checkpoint, ransac_iterations=0)
+
+
+def test_lcrnet_lgr_fine_config_is_lgr_with_the_fine_polish_and_fallback(tiny_checkpoint, shifted):
+    node = config.compose("lcrnet_lgr_fine", [f"checkpoint={tiny_checkpoint}"], group="registration")
+    reg = load_registry().build("registration", node)
+    assert isinstance(reg, LCRNetLGR) and reg.max_range == 50.0  # the rest comes from lcrnet_lgr.yaml
+    assert reg.icp_refine == [3.0, 1.5, 1.0, 0.5] and reg.icp_refine_voxel == 0.2
+    assert reg.score_kind == "fitness" and reg.ransac_fallback == 0.41
+    source, target, truth = shifted
+    assert se3.translation_error(reg.register(source, target).transform, truth) < 0.05
 
 
 def _ground_and_far_walls(rng: np.random.Generator) -> np.ndarray:
