@@ -32,12 +32,13 @@ ROOT = HERE.parent
 VARIANTS: dict[str, list[tuple[str, dict]]] = {
     "bench_solvers": [("", {"threads": 1}), ("_torch2", {"threads": 2})],
     "bench_lcrnet_plugins": [("", {"large": 0})],
+    "bench_lcrnet": [("", {"threads": 1})],  # as the plugins run: 2 threads on 2 loaded cores spin-wait
 }
 QUICK: dict[str, dict] = {
     "bench_classic": {"keys": 2000, "nodes": 2000},
     "bench_odometry": {"repeats": 1},
     "bench_sim": {"repeats": 3},
-    "bench_lcrnet": {"repeats": 1, "threads": 1},  # as the plugins run: 2 threads on 2 loaded cores spin-wait
+    "bench_lcrnet": {"repeats": 1},
 }
 
 
@@ -222,6 +223,21 @@ def _flatten(prefix: str, obj, out: dict) -> None:
         out[prefix] = obj
 
 
+def cpu_steal_s() -> float | None:
+    """Seconds of CPU time the hypervisor gave other guests (all cores), from /proc/stat; None where
+    the kernel does not say. On a shared host a module that lost much of it ran slow for that reason."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _since(before: float | None) -> float | None:
+    now = cpu_steal_s()
+    return None if before is None or now is None else round(now - before, 2)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", default="bench.json")
@@ -238,7 +254,7 @@ def main() -> int:
 
     results: dict = {}
     failed = []
-    total = time.perf_counter()
+    total, steal = time.perf_counter(), cpu_steal_s()
     for path in sorted(HERE.glob("bench_*.py")):
         if args.only and path.stem not in args.only:
             continue
@@ -246,17 +262,21 @@ def main() -> int:
             name = path.stem + suffix
             kwargs = {**kwargs, **(QUICK.get(path.stem, {}) if args.quick else {})}
             print(f"== {name} {json.dumps(kwargs) if kwargs else ''}", flush=True)
-            start = time.perf_counter()
+            start, module_steal = time.perf_counter(), cpu_steal_s()
             results[name] = _run_module(path, kwargs, args.limit, args.quick)
             results[name]["_seconds"] = round(time.perf_counter() - start, 1)
+            results[name]["_cpu_steal_s"] = _since(module_steal)
             if "error" in results[name]:
                 failed.append(name)
                 print(f"   {name}: {results[name]['error']}", flush=True)
     table = evaluate_targets(results)
     meta = {"quick": args.quick, "total_seconds": round(time.perf_counter() - total, 1),
-            "cpus": os.cpu_count(), "load_average": list(os.getloadavg())}
-    Path(args.out).write_text(json.dumps({**results, "targets": table, "_meta": meta}, indent=2, sort_keys=True,
-                                         default=_plain) + "\n")
+            "cpus": os.cpu_count(), "load_average": list(os.getloadavg()), "cpu_steal_s": _since(steal)}
+    out = Path(args.out)
+    tmp = out.with_name(out.name + ".tmp")  # no half-written bench.json after a kill
+    tmp.write_text(json.dumps({**results, "targets": table, "_meta": meta}, indent=2, sort_keys=True,
+                              default=_plain) + "\n")
+    os.replace(tmp, out)
     flat: dict = {}
     _flatten("", results, flat)
     width = max(map(len, flat), default=10)
@@ -268,7 +288,8 @@ def main() -> int:
     print("\n" + md)
     if args.markdown:
         Path(args.markdown).write_text(md)
-    print(f"wrote {args.out} in {meta['total_seconds']:.0f} s" + (f"; failed: {', '.join(failed)}" if failed else ""))
+    stolen = f", {meta['cpu_steal_s']:.0f} s of CPU stolen by the host" if meta["cpu_steal_s"] else ""
+    print(f"wrote {args.out} in {meta['total_seconds']:.0f} s{stolen}" + (f"; failed: {', '.join(failed)}" if failed else ""))
     return 1 if failed else 0
 
 
