@@ -223,7 +223,18 @@ def run(config: str = "small", repeats: int = 3, threads: int | None = None, cal
     result["registration_encode_s_per_scan"] = t_encode_full  # encoder + NetVLAD + decoder
     result["match_cached_s_per_pair"] = statistics.median(t_match)  # RoFormer .. solver, features cached
     result["pair_from_scratch_s"] = 2 * t_encode_full + statistics.median(t_match)
-    result["pair_from_scratch_vs_retrieval_ratio"] = result["pair_from_scratch_s"] / t_describe  # make bench's target
+    result["pair_from_scratch_vs_retrieval_ratio_of_medians"] = result["pair_from_scratch_s"] / t_describe
+    # make bench's target: the median of paired rounds, each a retrieval then a pair from scratch, so
+    # the load of the moment (this host's neighbours) hits both sides of a ratio alike
+    rounds = []
+    for _ in range(max(repeats, 5)):
+        t0 = time.perf_counter()
+        model.describe(pa)
+        t1 = time.perf_counter()
+        model.match(model.encode(pa), model.encode(pb))
+        rounds.append((time.perf_counter() - t1) / (t1 - t0))
+    result["pair_from_scratch_vs_retrieval_ratio_rounds"] = rounds
+    result["pair_from_scratch_vs_retrieval_ratio"] = statistics.median(rounds)
     result["nodes"] = [len(out["nodes_a"]), len(out["nodes_b"])]
     result["correspondences"] = len(out["corr_a"])
     cached = sum(x.numel() * x.element_size() for x in (fa.points, fa.coarse_points, fa.coarse_feats, fa.dense))

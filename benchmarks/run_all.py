@@ -108,10 +108,6 @@ def _get(results: dict, *path):
     return node
 
 
-def _ratio(a, b):
-    return lambda r: _get(r, *a) / _get(r, *b)
-
-
 def _slam_targets(results: dict) -> list[Target]:
     configs = results.get("bench_slam", {}).get("configs", {})
     out = []
@@ -149,7 +145,7 @@ TARGETS = [
            lambda r: _get(r, "bench_lcrnet_plugins", "retrieval_mode_ms_per_scan"), "reported (paper: 50 ms, GPU)",
            None, "ms"),
     Target("LCR-Net one pair from scratch / retrieval per scan (model, 1 torch thread)",
-           _ratio(("bench_lcrnet", "pair_from_scratch_s"), ("bench_lcrnet", "retrieval_s_per_scan")), ">= 6x",
+           lambda r: _get(r, "bench_lcrnet", "pair_from_scratch_vs_retrieval_ratio"), ">= 6x (median of paired rounds)",
            lambda v: v >= 6.0, "x"),
     Target("LGR vs RANSAC, same matches (solvers, 1 torch thread)",
            lambda r: _get(r, "bench_solvers", "lgr_speedup"),
