@@ -130,7 +130,10 @@ def test_sigint_exits_130_and_keeps_config_and_checkpoint(tmp_path):
     out = tmp_path / "out"
     args = [sys.executable, "-m", "lcr_core.cli", "slam", "aloam_sc_icp", *SIM, f"output_dir={out}",
             "system.checkpoint_every=5", "loop_closing.exclude_recent=8", "loop_closing.rate_hz=0"]
-    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell starts background jobs with SIGINT ignored, and the child would inherit that (Python then
+    # installs no KeyboardInterrupt handler): give the run the default disposition, as a terminal would.
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     checkpoint = out / "state" / "checkpoint.pkl"
     deadline = time.time() + 240
     while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
