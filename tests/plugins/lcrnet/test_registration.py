@@ -163,7 +163,7 @@ def test_lcrnet_lgr_fine_config_is_lgr_with_the_fine_polish_and_fallback(tiny_ch
     node = config.compose("lcrnet_lgr_fine", [f"checkpoint={tiny_checkpoint}"], group="registration")
     reg = load_registry().build("registration", node)
     assert isinstance(reg, LCRNetLGR) and reg.max_range == 50.0  # the rest comes from lcrnet_lgr.yaml
-    assert reg.icp_refine == [3.0, 1.5, 1.0, 0.5] and reg.icp_refine_voxel == 0.2
+    assert reg.icp_refine == [3.0, 1.5, 1.0, 0.5] and reg.icp_refine_voxel == 0.1
     assert reg.score_kind == "fitness" and reg.ransac_fallback == 0.41
     source, target, truth = shifted
     assert se3.translation_error(reg.register(source, target).transform, truth) < 0.05
