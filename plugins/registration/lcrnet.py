@@ -163,6 +163,12 @@ class _LCRNetRegistration:
                  "fitness": extras["aligned_score"]}[self.score_kind]
         return {"T": T, "score": score, "inliers": inliers, "solver": solver, "extras": extras}
 
+    def _ransac(self, corr_a, corr_b, scores, corr_patch):
+        """RANSAC over the dense correspondences (`lcrnet_ransac`'s estimator, `lcrnet_lgr`'s fallback)."""
+        T, _, mask = solvers.ransac(corr_a, corr_b, threshold=self.ransac_threshold,
+                                    iterations=self.ransac_iterations, seed=self.seed, return_inliers=True)
+        return T, mask
+
     def _assess(self, fa: common.ScanEntry, fb: common.ScanEntry, T: np.ndarray) -> dict:
         src, _, _ = self._geometry(fa)
         tgt, tree, normals = self._geometry(fb)
@@ -236,10 +242,6 @@ class LCRNetLGR(_LCRNetRegistration):
                                  return_inliers=True)
         return T, mask
 
-    def _ransac(self, corr_a, corr_b, scores, corr_patch):
-        T, _, mask = solvers.ransac(corr_a, corr_b, threshold=self.ransac_threshold,
-                                    iterations=self.ransac_iterations, seed=self.seed, return_inliers=True)
-        return T, mask
 
 
 class LCRNetRANSAC(_LCRNetRegistration):
@@ -257,14 +259,12 @@ class LCRNetRANSAC(_LCRNetRegistration):
         self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score,
                     icp_refine, icp_refine_voxel)
         cfg = self._model.config
-        self.threshold = float(cfg.ransac_threshold if threshold is None else threshold)
-        self.iterations = int(cfg.ransac_iterations if iterations is None else iterations)
+        self.ransac_threshold = float(cfg.ransac_threshold if threshold is None else threshold)
+        self.ransac_iterations = int(cfg.ransac_iterations if iterations is None else iterations)
         self.seed = seed
-        if self.threshold <= 0 or self.iterations < 1:
-            raise ConfigError(f"lcrnet_ransac: threshold must be > 0 (got {self.threshold}) and iterations >= 1 "
-                              f"(got {self.iterations})")
+        if self.ransac_threshold <= 0 or self.ransac_iterations < 1:
+            raise ConfigError(f"lcrnet_ransac: threshold must be > 0 (got {self.ransac_threshold}) and iterations "
+                              f">= 1 (got {self.ransac_iterations})")
 
     def solve(self, corr_a, corr_b, scores, corr_patch):
-        T, _, mask = solvers.ransac(corr_a, corr_b, threshold=self.threshold, iterations=self.iterations,
-                                    seed=self.seed, return_inliers=True)
-        return T, mask
+        return self._ransac(corr_a, corr_b, scores, corr_patch)
