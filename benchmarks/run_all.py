@@ -268,11 +268,11 @@ def main() -> int:
     table = evaluate_targets(results)
     meta = {"quick": args.quick, "total_seconds": round(time.perf_counter() - total, 1),
             "cpus": os.cpu_count(), "load_average": list(os.getloadavg()), "cpu_steal_s": _since(steal)}
-    out = Path(args.out)
-    tmp = out.with_name(out.name + ".tmp")  # no half-written bench.json after a kill
-    tmp.write_text(json.dumps({**results, "targets": table, "_meta": meta}, indent=2, sort_keys=True,
-                              default=_plain) + "\n")
-    os.replace(tmp, out)
+    sys.path.insert(0, str(ROOT))
+    from lcr_core.io import atomic_write_text  # no half-written bench.json after a kill
+
+    atomic_write_text(args.out, json.dumps({**results, "targets": table, "_meta": meta}, indent=2, sort_keys=True,
+                                           default=_plain) + "\n")
     flat: dict = {}
     _flatten("", results, flat)
     width = max(map(len, flat), default=10)

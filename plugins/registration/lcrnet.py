@@ -243,7 +243,6 @@ class LCRNetLGR(_LCRNetRegistration):
         return T, mask
 
 
-
 class LCRNetRANSAC(_LCRNetRegistration):
     """Registration plugin `lcrnet_ransac`: RANSAC over the same dense correspondences (the paper's
     comparison of estimators). threshold / iterations: null takes the checkpoint's model config."""
