@@ -28,6 +28,8 @@ loss:  # official weights
   keypoint: 0.25
   triplet: 1.0
   triplet_margin: 0.5
+  batch_triplet: 0.0         # not in the paper; linear_probe only: each positive against every anchor's negative
+  batch_triplet_margin: 0.5
 augment:
   enabled: true
   yaw_deg: 360.0
@@ -39,6 +41,7 @@ retrieval:
   positives: 6
   negatives: 6
   max_cached: null
+  reset_head: false          # linear_probe: draw the global head afresh before k-means (start from a shipped file)
 data:
   cache_dir: cache/train
   stride: 5

@@ -62,9 +62,26 @@ def triplet_loss(anchor: Tensor, positives: Tensor, negatives: Tensor, margin: f
         positives = positives[:, None]
     if negatives.dim() == 2:
         negatives = negatives[:, None]
+    d_pos, d_neg = _hardest(anchor, positives, negatives)
+    return F.relu(margin + d_pos - d_neg).mean()
+
+
+def _hardest(anchor: Tensor, positives: Tensor, negatives: Tensor) -> tuple[Tensor, Tensor]:
+    """(B,) squared distances of each anchor to its farthest positive and to its nearest negative."""
     d_pos = ((positives - anchor[:, None]) ** 2).sum(-1).amax(1)
     d_neg = ((negatives - anchor[:, None]) ** 2).sum(-1).amin(1)
-    return F.relu(margin + d_pos - d_neg).mean()
+    return d_pos, d_neg
+
+
+def batch_triplet_loss(anchor: Tensor, positives: Tensor, negatives: Tensor, margin: float = 0.5) -> Tensor:
+    """The lazy triplet across a batch: mean over anchor pairs (b, c) of max(0, margin + d(a_b, hardest
+    positive of b) - d(a_c, hardest negative of c)). Retrieval thresholds one top-1 distance for all
+    queries, so a revisit must be closer than an unrelated place for every query, not only for its
+    own anchor; the diagonal (b = c) is the lazy triplet itself.
+
+    anchor (B, G), positives (B, P, G), negatives (B, N, G)."""
+    d_pos, d_neg = _hardest(anchor, positives, negatives)
+    return F.relu(margin + d_pos[:, None] - d_neg[None, :]).mean()
 
 
 def _gap_rows(log_assignment: Tensor, pos: Tensor, neg: Tensor, gamma: float) -> Tensor:
@@ -129,6 +146,7 @@ def node_overlap_bce(pred_logits: Tensor, targets: Tensor) -> Tensor:
 
 
 __all__ = [
-    "keypoint_losses", "boundary_penalty", "triplet_loss", "gap_loss", "sparse_gap_loss", "dense_gap_loss",
+    "keypoint_losses", "boundary_penalty", "triplet_loss", "batch_triplet_loss", "gap_loss", "sparse_gap_loss",
+    "dense_gap_loss",
     "node_overlap_bce",
 ]

@@ -68,6 +68,10 @@ class LossWeights:
     keypoint: float = 0.25  # for each of L_s1 and L_s2
     triplet: float = 1.0
     triplet_margin: float = 0.5
+    # linear_probe only, not in the paper (0: off): `losses.batch_triplet_loss`, every anchor's
+    # hardest positive against every anchor's hardest negative of the step, with this weight and margin
+    batch_triplet: float = 0.0
+    batch_triplet_margin: float = 0.5
 
 
 @dataclass
@@ -80,6 +84,9 @@ class RetrievalSettings:
     # first step (a randomly initialised head gives every place almost the same descriptor)
     init_clusters: bool = True
     init_sharpness: float = 100.0  # nearest / second-nearest cluster weight at init
+    # linear_probe, new runs only: draw the global head afresh (seeded) before the k-means start, so a
+    # probe can start from a checkpoint that already has a trained head (weights/lcrnet_sim.pt)
+    reset_head: bool = False
     select_by: str = "auc"  # checkpoint choice: mean over the validation sequences of auc | f1max | recall_at_1
 
 
@@ -131,6 +138,12 @@ def settings_from_config(cfg) -> tuple[TrainSettings, ModelConfig]:
     if settings.retrieval.select_by not in RETRIEVAL_METRICS:
         raise ConfigError(f"train.retrieval.select_by={settings.retrieval.select_by!r}; choices: "
                           + ", ".join(RETRIEVAL_METRICS))
+    if settings.loss.batch_triplet and settings.strategy != "linear_probe":
+        raise ConfigError(f"train.loss.batch_triplet={settings.loss.batch_triplet}: only the linear_probe strategy "
+                          f"has batches of anchors (strategy {settings.strategy!r})")
+    if settings.retrieval.reset_head and settings.strategy != "linear_probe":
+        raise ConfigError(f"train.retrieval.reset_head: only for the linear_probe strategy (strategy "
+                          f"{settings.strategy!r})")
     if len(settings.augment.scale) != 2:
         raise ConfigError(f"train.augment.scale must be [low, high], got {settings.augment.scale}")
     return settings, model_cfg
@@ -213,12 +226,13 @@ class ProbeStep(nn.Module):
     """Semi-online linear probe: anchors through the frozen encoder now, positives and negatives
     from cached encoder features; only the global head carries gradients."""
 
-    def __init__(self, model: LCRNet, loss_cfg: ModelConfig):
+    def __init__(self, model: LCRNet, loss_cfg: ModelConfig, weights: LossWeights | None = None):
         super().__init__()
         self.model, self.loss_cfg = model, loss_cfg
+        self.weights = weights or LossWeights()
 
     def forward(self, batch: dict) -> dict[str, torch.Tensor]:
-        from lcr_core.lcrnet.losses import triplet_loss
+        from lcr_core.lcrnet.losses import batch_triplet_loss, triplet_loss
 
         m = self.model
         with torch.no_grad():
@@ -229,10 +243,14 @@ class ProbeStep(nn.Module):
         d_p = head(batch["pos_feats"], batch["pos_lengths"]).view(B, -1, d_a.shape[-1])
         d_n = head(batch["neg_feats"], batch["neg_lengths"]).view(B, -1, d_a.shape[-1])
         loss = self.loss_cfg.triplet_weight * triplet_loss(d_a, d_p, d_n, margin=self.loss_cfg.triplet_margin)
+        out = {"triplet": loss}
+        w = self.weights
+        if w.batch_triplet:
+            out["batch_triplet"] = w.batch_triplet * batch_triplet_loss(d_a, d_p, d_n, margin=w.batch_triplet_margin)
         with torch.no_grad():  # logged: a collapsed head shows as both distances near 0
             pos_d = ((d_p - d_a[:, None]) ** 2).sum(-1).amax(1).mean()
             neg_d = ((d_n - d_a[:, None]) ** 2).sum(-1).amin(1).mean()
-        return {"triplet": loss, "total": loss, "pos_dist": pos_d, "neg_dist": neg_d}
+        return {**out, "total": sum(out.values()), "pos_dist": pos_d, "neg_dist": neg_d}
 
 
 # ---- items (built in the data loader: augmentation and pyramids) ----------------------------------
@@ -411,7 +429,8 @@ class Trainer:
         self.state = TrainState()
         self.loss_cfg = loss_config(model_cfg, settings.loss)
         step_cls = {"registration": RegistrationStep, "linear_probe": ProbeStep}.get(settings.strategy, JointStep)
-        self.step_module: nn.Module = step_cls(self.model, self.loss_cfg)
+        self.step_module: nn.Module = ProbeStep(self.model, self.loss_cfg, settings.loss) if step_cls is ProbeStep \
+            else step_cls(self.model, self.loss_cfg)
         if self.dist.world > 1:
             ids = [self.dist.device.index] if cuda else None
             # the descriptor (registration) or the decoder (probe) can be outside a step's loss
@@ -578,6 +597,14 @@ class Trainer:
         if self.dist.main:
             _torch_save(path, {"ids": torch.as_tensor(ids), "features": feats})
 
+    def _reset_head(self) -> None:
+        """The global head's parameters as a new model of this config draws them (seeded by train.seed)."""
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.s.seed)
+            fresh = LCRNet(self.model_cfg).global_head.state_dict()
+        self.model.global_head.load_state_dict(fresh)
+        self.log("train: global head drawn afresh (retrieval.reset_head)")
+
     def _init_clusters(self) -> None:
         from lcr_core.lcrnet.global_head import assignment_entropy
 
@@ -691,6 +718,8 @@ class Trainer:
                               "another output_dir")
         if s.strategy == "linear_probe":
             self._cache_features()
+            if s.retrieval.reset_head and st.step == 0 and st.epoch == 0:
+                self._reset_head()
             if s.retrieval.init_clusters and st.step == 0 and st.epoch == 0:
                 self._init_clusters()
             if s.validate and self.val_places is not None and not st.epochs:

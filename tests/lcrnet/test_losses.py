@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from lcr_core.lcrnet.losses import (
+    batch_triplet_loss,
     boundary_penalty,
     dense_gap_loss,
     keypoint_losses,
@@ -94,6 +95,30 @@ def test_triplet_loss():
                            torch.stack([neg, neg2]), margin=0.5)
     single = triplet_loss(anchor, pos[:1], neg2, margin=0.5)
     assert batched.item() == pytest.approx(single.item() / 2, rel=1e-5)
+
+
+def test_batch_triplet_compares_each_positive_with_every_anchors_negative():
+    g = torch.Generator().manual_seed(4)
+    unit = lambda *shape: torch.nn.functional.normalize(torch.randn(*shape, generator=g), dim=-1)  # noqa: E731
+    anchor = unit(3, 16)
+    pos = anchor[:, None] + 0.01 * unit(3, 2, 16)
+    neg = -anchor[:, None] + 0.01 * unit(3, 4, 16)
+    assert batch_triplet_loss(anchor, pos, neg).item() == 0.0
+    # anchor 0's positive is far (d ~ 2): its own triplet and every cross pair see it
+    far = pos.clone()
+    far[0, 1] = unit(16)
+    d_pos = ((far - anchor[:, None]) ** 2).sum(-1).amax(1)
+    d_neg = ((neg - anchor[:, None]) ** 2).sum(-1).amin(1)
+    expected = torch.relu(0.5 + d_pos[:, None] - d_neg[None]).mean()
+    assert batch_triplet_loss(anchor, far, neg).item() == pytest.approx(expected.item(), rel=1e-6)
+    # a negative close to its own anchor is penalised against every anchor's positive, not only
+    # its own anchor's (the lazy triplet's one row)
+    close = neg.clone()
+    close[2, 0] = anchor[2] + 0.3 * unit(16)
+    d_close = ((close - anchor[:, None]) ** 2).sum(-1).amin(1)
+    per_pair = torch.relu(0.5 + ((pos - anchor[:, None]) ** 2).sum(-1).amax(1)[:, None] - d_close[None])
+    assert (per_pair[:, 2] > 0).all() and per_pair[:, :2].sum() == 0
+    assert batch_triplet_loss(anchor, pos, close).item() == pytest.approx(per_pair.mean().item(), rel=1e-6)
 
 
 def _overlaps(seed=3, na=12, nb=10):

@@ -126,6 +126,45 @@ def test_linear_probe_trains_only_the_global_head_on_cached_features(folder, tmp
     assert float(epochs[-1]["loss_triplet"]) < float(epochs[1]["loss_triplet"])
 
 
+def test_probe_from_a_trained_head_with_reset_head_and_the_batch_triplet(folder, tmp_path):
+    quiet = lambda *_: None  # noqa: E731
+    stage1 = tmp_path / "stage1"
+    train.train(compose(folder, stage1, "epochs=1", "validate=false", "steps_per_epoch=1"), log=quiet)
+    probe = ["retrieval.batch=2", "retrieval.positives=2", "retrieval.negatives=2", "data.negative_distance=20.0",
+             "validate=false", "steps_per_epoch=2"]
+    first = tmp_path / "probe1"
+    train.train(compose(folder, first, "epochs=1", f"init={stage1 / 'model_last.pt'}", *probe, name="linear_probe"),
+                log=quiet)
+    # a second probe from the first one's file: reset_head draws the head afresh before k-means, so
+    # it trains exactly as a probe from stage 1 does (same backbone, seed and data), not from the trained head
+    runs = {}
+    for reset in ("true", "false"):
+        out = tmp_path / f"probe2-{reset}"
+        train.train(compose(folder, out, "epochs=1", f"init={first / 'model_last.pt'}",
+                            f"retrieval.reset_head={reset}", *probe, name="linear_probe"), log=quiet)
+        runs[reset] = _params(out / "model_last.pt")
+    fresh = tmp_path / "probe-fresh"
+    train.train(compose(folder, fresh, "epochs=1", f"init={stage1 / 'model_last.pt'}",
+                        "retrieval.reset_head=true", *probe, name="linear_probe"), log=quiet)
+    fresh_head = _params(fresh / "model_last.pt")
+    assert all(torch.equal(runs["true"][k], fresh_head[k]) for k in fresh_head if k.startswith("global_head."))
+    assert not torch.equal(runs["false"]["global_head.proj.weight"], fresh_head["global_head.proj.weight"])
+    out = tmp_path / "batch"
+    train.train(compose(folder, out, "epochs=1", f"init={stage1 / 'model_last.pt'}", "loss.batch_triplet=1.0",
+                        *probe, name="linear_probe"), log=quiet)
+    steps = rows(out / "steps.csv")
+    assert "batch_triplet" in steps[0] and all(float(r["batch_triplet"]) >= 0 for r in steps)
+    assert all(float(r["total"]) == pytest.approx(float(r["triplet"]) + float(r["batch_triplet"]), abs=2e-5)  # logged to 5 decimals
+               for r in steps)
+
+
+def test_batch_triplet_and_reset_head_are_refused_outside_the_probe(folder, tmp_path):
+    with pytest.raises(ConfigError, match="loss.batch_triplet"):
+        train.settings_from_config(compose(folder, tmp_path / "a", "loss.batch_triplet=1.0"))
+    with pytest.raises(ConfigError, match="reset_head"):
+        train.settings_from_config(compose(folder, tmp_path / "b", "retrieval.reset_head=true"))
+
+
 @pytest.mark.parametrize("strategy", ["fine_tune", "end_to_end"])
 def test_joint_strategies_update_backbone_and_head(folder, tmp_path, strategy):
     quiet = lambda *_: None  # noqa: E731
