@@ -30,6 +30,7 @@ loss:  # official weights
   triplet_margin: 0.5
   batch_triplet: 0.0         # not in the paper; linear_probe only: each positive against every anchor's negative
   batch_triplet_margin: 0.5
+  batch_triplet_positive: hardest  # hardest | nearest (the positive a top-1 retrieval returns)
 augment:
   enabled: true
   yaw_deg: 360.0

@@ -73,14 +73,20 @@ def _hardest(anchor: Tensor, positives: Tensor, negatives: Tensor) -> tuple[Tens
     return d_pos, d_neg
 
 
-def batch_triplet_loss(anchor: Tensor, positives: Tensor, negatives: Tensor, margin: float = 0.5) -> Tensor:
+def batch_triplet_loss(anchor: Tensor, positives: Tensor, negatives: Tensor, margin: float = 0.5,
+                       positive: str = "hardest") -> Tensor:
     """The lazy triplet across a batch: mean over anchor pairs (b, c) of max(0, margin + d(a_b, hardest
     positive of b) - d(a_c, hardest negative of c)). Retrieval thresholds one top-1 distance for all
     queries, so a revisit must be closer than an unrelated place for every query, not only for its
-    own anchor; the diagonal (b = c) is the lazy triplet itself.
+    own anchor; the diagonal (b = c) is the lazy triplet itself. positive="nearest" takes each
+    anchor's closest positive instead, the one a top-1 retrieval returns.
 
     anchor (B, G), positives (B, P, G), negatives (B, N, G)."""
+    if positive not in ("hardest", "nearest"):
+        raise ValueError(f"batch_triplet_loss: positive={positive!r}; choices: hardest, nearest")
     d_pos, d_neg = _hardest(anchor, positives, negatives)
+    if positive == "nearest":
+        d_pos = ((positives - anchor[:, None]) ** 2).sum(-1).amin(1)
     return F.relu(margin + d_pos[:, None] - d_neg[None, :]).mean()
 
 

@@ -72,6 +72,7 @@ class LossWeights:
     # hardest positive against every anchor's hardest negative of the step, with this weight and margin
     batch_triplet: float = 0.0
     batch_triplet_margin: float = 0.5
+    batch_triplet_positive: str = "hardest"  # hardest | nearest (the positive a top-1 retrieval returns)
 
 
 @dataclass
@@ -141,6 +142,9 @@ def settings_from_config(cfg) -> tuple[TrainSettings, ModelConfig]:
     if settings.loss.batch_triplet and settings.strategy != "linear_probe":
         raise ConfigError(f"train.loss.batch_triplet={settings.loss.batch_triplet}: only the linear_probe strategy "
                           f"has batches of anchors (strategy {settings.strategy!r})")
+    if settings.loss.batch_triplet_positive not in ("hardest", "nearest"):
+        raise ConfigError(f"train.loss.batch_triplet_positive={settings.loss.batch_triplet_positive!r}; choices: "
+                          "hardest, nearest")
     if settings.retrieval.reset_head and settings.strategy != "linear_probe":
         raise ConfigError(f"train.retrieval.reset_head: only for the linear_probe strategy (strategy "
                           f"{settings.strategy!r})")
@@ -246,7 +250,8 @@ class ProbeStep(nn.Module):
         out = {"triplet": loss}
         w = self.weights
         if w.batch_triplet:
-            out["batch_triplet"] = w.batch_triplet * batch_triplet_loss(d_a, d_p, d_n, margin=w.batch_triplet_margin)
+            out["batch_triplet"] = w.batch_triplet * batch_triplet_loss(d_a, d_p, d_n, margin=w.batch_triplet_margin,
+                                                                        positive=w.batch_triplet_positive)
         with torch.no_grad():  # logged: a collapsed head shows as both distances near 0
             pos_d = ((d_p - d_a[:, None]) ** 2).sum(-1).amax(1).mean()
             neg_d = ((d_n - d_a[:, None]) ** 2).sum(-1).amin(1).mean()

@@ -104,12 +104,13 @@ def test_batch_triplet_compares_each_positive_with_every_anchors_negative():
     pos = anchor[:, None] + 0.01 * unit(3, 2, 16)
     neg = -anchor[:, None] + 0.01 * unit(3, 4, 16)
     assert batch_triplet_loss(anchor, pos, neg).item() == 0.0
-    # anchor 0's positive is far (d ~ 2): its own triplet and every cross pair see it
+    # one positive of anchor 0 as far as the negatives (d ~ 4): its own triplet and every cross pair see it
     far = pos.clone()
-    far[0, 1] = unit(16)
+    far[0, 1] = -anchor[0]
     d_pos = ((far - anchor[:, None]) ** 2).sum(-1).amax(1)
     d_neg = ((neg - anchor[:, None]) ** 2).sum(-1).amin(1)
     expected = torch.relu(0.5 + d_pos[:, None] - d_neg[None]).mean()
+    assert expected.item() > 0.0
     assert batch_triplet_loss(anchor, far, neg).item() == pytest.approx(expected.item(), rel=1e-6)
     # a negative close to its own anchor is penalised against every anchor's positive, not only
     # its own anchor's (the lazy triplet's one row)
@@ -119,6 +120,11 @@ def test_batch_triplet_compares_each_positive_with_every_anchors_negative():
     per_pair = torch.relu(0.5 + ((pos - anchor[:, None]) ** 2).sum(-1).amax(1)[:, None] - d_close[None])
     assert (per_pair[:, 2] > 0).all() and per_pair[:, :2].sum() == 0
     assert batch_triplet_loss(anchor, pos, close).item() == pytest.approx(per_pair.mean().item(), rel=1e-6)
+    # positive="nearest": anchor 0's far positive no longer counts, its near one does
+    assert batch_triplet_loss(anchor, far, neg, positive="nearest").item() == 0.0
+    assert batch_triplet_loss(anchor, far, neg).item() > 0.0
+    with pytest.raises(ValueError, match="positive='easiest'"):
+        batch_triplet_loss(anchor, pos, neg, positive="easiest")
 
 
 def _overlaps(seed=3, na=12, nb=10):
