@@ -163,6 +163,9 @@ def test_batch_triplet_and_reset_head_are_refused_outside_the_probe(folder, tmp_
         train.settings_from_config(compose(folder, tmp_path / "a", "loss.batch_triplet=1.0"))
     with pytest.raises(ConfigError, match="reset_head"):
         train.settings_from_config(compose(folder, tmp_path / "b", "retrieval.reset_head=true"))
+    with pytest.raises(ConfigError, match="batch_triplet_positive='easiest'"):
+        train.settings_from_config(compose(folder, tmp_path / "c", "loss.batch_triplet_positive=easiest",
+                                           name="linear_probe"))
 
 
 @pytest.mark.parametrize("strategy", ["fine_tune", "end_to_end"])
