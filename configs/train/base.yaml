@@ -43,6 +43,7 @@ retrieval:
   negatives: 6
   max_cached: null
   reset_head: false          # linear_probe: draw the global head afresh before k-means (start from a shipped file)
+  ema: 0.0                   # linear_probe: decay of a moving average of the head's weights, validated and saved
 data:
   cache_dir: cache/train
   stride: 5

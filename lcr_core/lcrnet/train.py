@@ -88,6 +88,9 @@ class RetrievalSettings:
     # linear_probe, new runs only: draw the global head afresh (seeded) before the k-means start, so a
     # probe can start from a checkpoint that already has a trained head (weights/lcrnet_sim.pt)
     reset_head: bool = False
+    # linear_probe: decay per step of an exponential moving average of the head's weights (0: off);
+    # validation, best.pt and model_last.pt then hold the average, which moves less from step to step
+    ema: float = 0.0
     select_by: str = "auc"  # checkpoint choice: mean over the validation sequences of auc | f1max | recall_at_1
 
 
@@ -145,6 +148,9 @@ def settings_from_config(cfg) -> tuple[TrainSettings, ModelConfig]:
     if settings.loss.batch_triplet_positive not in ("hardest", "nearest"):
         raise ConfigError(f"train.loss.batch_triplet_positive={settings.loss.batch_triplet_positive!r}; choices: "
                           "hardest, nearest")
+    if settings.retrieval.ema and (settings.strategy != "linear_probe" or not 0.0 < settings.retrieval.ema < 1.0):
+        raise ConfigError(f"train.retrieval.ema={settings.retrieval.ema}: a decay in (0, 1), for the linear_probe "
+                          f"strategy only (strategy {settings.strategy!r})")
     if settings.retrieval.reset_head and settings.strategy != "linear_probe":
         raise ConfigError(f"train.retrieval.reset_head: only for the linear_probe strategy (strategy "
                           f"{settings.strategy!r})")
@@ -497,13 +503,15 @@ class Trainer:
                 self.val_places = td.place_index(self.val_seqs, d)
                 self.val_scans = retrieval_val_scans(self.val_places, d.val_scans)
         self.val_features = None  # linear_probe: the frozen encoder's features of the validation scans
+        self.ema: dict[str, torch.Tensor] | None = None  # linear_probe: the head's averaged weights
 
     # ---- resume
     def state_dict(self) -> dict:
         return {"version": STATE_VERSION, "strategy": self.s.strategy, "model_config": self.model_cfg.to_dict(),
                 "model": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
                 "optimizer": self.optimizer.state_dict(), "scheduler": self.scheduler.state_dict(),
-                "scaler": self.scaler.state_dict(), "train": dataclasses.asdict(self.state), "rng": _rng_state()}
+                "scaler": self.scaler.state_dict(), "train": dataclasses.asdict(self.state), "rng": _rng_state(),
+                "ema": None if self.ema is None else {k: v.detach().cpu() for k, v in self.ema.items()}}
 
     def load_state(self, path: Path) -> None:
         from lcr_core.lcrnet.checkpoint import config_mismatch
@@ -525,17 +533,44 @@ class Trainer:
         self.scaler.load_state_dict(ckpt["scaler"])
         self.state = TrainState(**ckpt["train"])
         _set_rng_state(ckpt["rng"])
+        if self.s.retrieval.ema and ckpt.get("ema") is not None:
+            self.ema = {k: v.to(self.dist.device) for k, v in ckpt["ema"].items()}
 
     def save(self, best: bool = False) -> None:
         if not self.dist.main:
             return
         extra = {"strategy": self.s.strategy, "epoch": self.state.epoch, "step": self.state.step,
                  "metrics": self.state.epochs[-1] if self.state.epochs else {}}
-        save_model(self.out / "model_last.pt", self.model, extra)
-        if best:
-            save_model(self.out / "best.pt", self.model, extra)
+        with self._averaged_head():
+            save_model(self.out / "model_last.pt", self.model, extra)
+            if best:
+                save_model(self.out / "best.pt", self.model, extra)
         _torch_save(self.out / "last.pt", self.state_dict())
         self.write_logs()
+
+    @contextlib.contextmanager
+    def _averaged_head(self):
+        """The global head holds the averaged weights inside the block (retrieval.ema), its own after."""
+        if self.ema is None:
+            yield
+            return
+        params = dict(self.model.global_head.named_parameters())
+        own = {k: p.detach().clone() for k, p in params.items()}
+        try:
+            with torch.no_grad():
+                for k, p in params.items():
+                    p.copy_(self.ema[k])
+            yield
+        finally:
+            with torch.no_grad():
+                for k, p in params.items():
+                    p.copy_(own[k])
+
+    def _update_ema(self) -> None:
+        decay = self.s.retrieval.ema
+        with torch.no_grad():
+            for k, p in self.model.global_head.named_parameters():
+                self.ema[k].mul_(decay).add_(p.detach(), alpha=1.0 - decay)
 
     def write_logs(self) -> None:
         if self.state.steps:
@@ -672,6 +707,8 @@ class Trainer:
             torch.nn.utils.clip_grad_norm_(self.trainable, self.s.optimizer.grad_clip)
         self.scaler.step(self.optimizer)
         self.scaler.update()
+        if self.ema is not None:
+            self._update_ema()
         return {k: float(v.detach().float()) for k, v in losses.items()}
 
     # ---- validation
@@ -691,7 +728,8 @@ class Trainer:
         """Epoch 0 of a probe: the head as initialised (k-means clusters), a checkpoint candidate like
         any epoch, so training is kept only when it beats its own start."""
         st = self.state
-        metrics = self.validate() if self.dist.main else {}
+        with self._averaged_head():
+            metrics = self.validate() if self.dist.main else {}
         _barrier(self.dist)
         st.epochs.append({"epoch": 0, "step": 0, "lr": self.optimizer.param_groups[0]["lr"],
                           **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in metrics.items()}})
@@ -727,6 +765,8 @@ class Trainer:
                 self._reset_head()
             if s.retrieval.init_clusters and st.step == 0 and st.epoch == 0:
                 self._init_clusters()
+            if s.retrieval.ema and self.ema is None:
+                self.ema = {k: p.detach().clone() for k, p in self.model.global_head.named_parameters()}
             if s.validate and self.val_places is not None and not st.epochs:
                 self._validate_start()
         started = time.perf_counter()
@@ -772,7 +812,8 @@ class Trainer:
             metrics = {}
             if self.dist.main and s.validate:
                 t0 = time.perf_counter()
-                metrics = self.validate()
+                with self._averaged_head():
+                    metrics = self.validate()
                 metrics["val_seconds"] = round(time.perf_counter() - t0, 1)
             _barrier(self.dist)
             row = {"epoch": epoch + 1, "step": st.step, "lr": self.optimizer.param_groups[0]["lr"],

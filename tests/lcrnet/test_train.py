@@ -209,3 +209,41 @@ def test_cli_train_runs_an_epoch(folder, tmp_path, capsys):
     assert rc == 0
     assert "lcr train: wrote" in capsys.readouterr().out
     assert len(rows(out / "epochs.csv")) == 1
+
+
+def test_probe_ema_saves_the_averaged_head_and_resumes_it(folder, tmp_path, monkeypatch):
+    quiet = lambda *_: None  # noqa: E731
+    stage1 = tmp_path / "stage1"
+    train.train(compose(folder, stage1, "epochs=1", "validate=false", "steps_per_epoch=1"), log=quiet)
+    probe = [f"init={stage1 / 'model_last.pt'}", "retrieval.batch=2", "retrieval.positives=2",
+             "retrieval.negatives=2", "data.negative_distance=20.0", "validate=false", "steps_per_epoch=2",
+             "retrieval.ema=0.5", "epochs=2", "save_every_steps=1"]
+    straight = tmp_path / "straight"
+    train.train(compose(folder, straight, *probe, name="linear_probe"), log=quiet)
+    state = torch.load(straight / "last.pt", weights_only=False)
+    saved = _params(straight / "model_last.pt")
+    heads = [k for k in saved if k.startswith("global_head.")]
+    # the file holds the average, the training state both the raw weights and the average
+    assert all(torch.equal(saved[k], state["ema"][k.removeprefix("global_head.")]) for k in heads)
+    assert any(not torch.equal(saved[k], state["model"][k]) for k in heads)
+    assert all(torch.equal(saved[k], state["model"][k]) for k in saved if k not in heads)
+    # interrupted after 3 of 4 steps, resumed: the same average
+    out = tmp_path / "run"
+    calls = {"n": 0}
+    real = train.Trainer.train_step
+
+    def interrupted(self, batch):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return real(self, batch)
+
+    monkeypatch.setattr(train.Trainer, "train_step", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train.train(compose(folder, out, *probe, name="linear_probe"), log=quiet)
+    monkeypatch.setattr(train.Trainer, "train_step", real)
+    train.train(compose(folder, out, *probe, "resume=true", name="linear_probe"), log=quiet)
+    resumed = _params(out / "model_last.pt")
+    assert all(torch.allclose(resumed[k], saved[k], atol=1e-6) for k in heads)
+    with pytest.raises(ConfigError, match="retrieval.ema=1.5"):
+        train.settings_from_config(compose(folder, tmp_path / "c", "retrieval.ema=1.5", name="linear_probe"))
