@@ -247,3 +247,15 @@ def test_probe_ema_saves_the_averaged_head_and_resumes_it(folder, tmp_path, monk
     assert all(torch.allclose(resumed[k], saved[k], atol=1e-6) for k in heads)
     with pytest.raises(ConfigError, match="retrieval.ema=1.5"):
         train.settings_from_config(compose(folder, tmp_path / "c", "retrieval.ema=1.5", name="linear_probe"))
+
+
+TRAIN_CONFIGS = sorted(p.stem for p in (Path(__file__).parents[2] / "configs" / "train").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("name", TRAIN_CONFIGS)
+def test_every_shipped_train_config_composes_into_valid_settings(name):
+    settings, model_cfg = train.settings_from_config(config.compose(name, [], group="train"))
+    assert settings.strategy in train.STRATEGIES and settings.data.train
+    if name == "sim_small_probe_v3":  # the shipped head's recipe (weights/MODEL_CARD.md)
+        assert settings.loss.batch_triplet == 1.0 and settings.retrieval.ema == 0.96 and settings.retrieval.reset_head
+        assert model_cfg.clusters == 32 and settings.init == "weights/lcrnet_sim.pt"
