@@ -1,14 +1,15 @@
-# Session-9 stage 2 (the shipped global head): the session-5 probe (sim_small_probe_v2: same six
-# training sequences, validation seeds and selection by the mean validation AUC) plus two changes
-# that are not in the paper:
+# Session-9 stage 2 experiment (not the shipped head): the session-5 probe (sim_small_probe_v2: same
+# six training sequences, validation seeds and selection by the mean validation AUC) plus two
+# changes that are not in the paper:
 # - loss.batch_triplet: every anchor's hardest positive against every anchor's hardest negative of
 #   the step, besides the paper's lazy triplet: retrieval thresholds one distance for all queries;
 # - retrieval.ema: the head validated and saved is a moving average of its weights (decay 0.96 a
 #   step, about one epoch of 25 steps), which moved the validation AUC less from epoch to epoch.
 # It starts from the shipped file with the head drawn afresh (retrieval.reset_head), since stage 1's
-# best.pt is not shipped; the backbone tensors are stage 1's either way. Chosen over the control
-# (the v2 recipe rerun), the batch triplet alone, its nearest-positive form, 12 negatives and 7
-# more training seeds by the best-epoch mean validation AUC (weights/MODEL_CARD.md, session 9).
+# best.pt is not shipped; the backbone tensors are stage 1's either way. It had the best validation
+# AUC of the session's variants, and held-out AUC and F1max above Scan Context's in 2 of 4 sequences
+# (the shipped head: 1), but a lower Recall@1, fewer SLAM loops and a higher SLAM APE on three of the
+# four SLAM sequences, so it is not shipped (weights/MODEL_CARD.md, session 9).
 defaults:
   - sim_small_probe_v2
 output_dir: outputs/train/probe_v3
