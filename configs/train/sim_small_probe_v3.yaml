@@ -8,8 +8,8 @@
 # It starts from the shipped file with the head drawn afresh (retrieval.reset_head), since stage 1's
 # best.pt is not shipped; the backbone tensors are stage 1's either way. It had the best validation
 # AUC of the session's variants, and held-out AUC and F1max above Scan Context's in 2 of 4 sequences
-# (the shipped head: 1), but a lower Recall@1, fewer SLAM loops and a higher SLAM APE on three of the
-# four SLAM sequences, so it is not shipped (weights/MODEL_CARD.md, session 9).
+# (the shipped head: 1), but with it aloam_lcrnet loses to aloam_sc_icp on the suburb and the tunnel
+# (so does a rerun of the shipped recipe), so it is not shipped (weights/MODEL_CARD.md, session 9).
 defaults:
   - sim_small_probe_v2
 output_dir: outputs/train/probe_v3
