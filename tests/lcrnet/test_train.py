@@ -55,6 +55,23 @@ def rows(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+def train_interrupted(monkeypatch, cfg, at_step: int) -> None:
+    """train.train(cfg), stopped by a KeyboardInterrupt at its `at_step`-th training step."""
+    calls = {"n": 0}
+    real = train.Trainer.train_step
+
+    def interrupted(self, batch):
+        calls["n"] += 1
+        if calls["n"] == at_step:
+            raise KeyboardInterrupt
+        return real(self, batch)
+
+    monkeypatch.setattr(train.Trainer, "train_step", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train.train(cfg, log=lambda *_: None)
+    monkeypatch.setattr(train.Trainer, "train_step", real)
+
+
 def test_registration_learns_logs_and_resumes_an_interrupted_run_exactly(folder, tmp_path, monkeypatch):
     quiet = lambda *_: None  # noqa: E731
     straight = tmp_path / "straight"
@@ -71,19 +88,7 @@ def test_registration_learns_logs_and_resumes_an_interrupted_run_exactly(folder,
 
     # the same run, interrupted 2 steps into its second epoch, then resumed
     out = tmp_path / "run"
-    calls = {"n": 0}
-    real = train.Trainer.train_step
-
-    def interrupted(self, batch):
-        calls["n"] += 1
-        if calls["n"] == 9:
-            raise KeyboardInterrupt
-        return real(self, batch)
-
-    monkeypatch.setattr(train.Trainer, "train_step", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        train.train(compose(folder, out, "epochs=2", "save_every_steps=2"), log=quiet)
-    monkeypatch.setattr(train.Trainer, "train_step", real)
+    train_interrupted(monkeypatch, compose(folder, out, "epochs=2", "save_every_steps=2"), at_step=9)
     state = torch.load(out / "last.pt", weights_only=False)["train"]
     assert state["epoch"] == 1 and state["step_in_epoch"] == 2 and state["step"] == 8
     with pytest.raises(ConfigError, match="resume=true"):
@@ -229,19 +234,7 @@ def test_probe_ema_saves_the_averaged_head_and_resumes_it(folder, tmp_path, monk
     assert all(torch.equal(saved[k], state["model"][k]) for k in saved if k not in heads)
     # interrupted after 3 of 4 steps, resumed: the same average
     out = tmp_path / "run"
-    calls = {"n": 0}
-    real = train.Trainer.train_step
-
-    def interrupted(self, batch):
-        calls["n"] += 1
-        if calls["n"] == 4:
-            raise KeyboardInterrupt
-        return real(self, batch)
-
-    monkeypatch.setattr(train.Trainer, "train_step", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        train.train(compose(folder, out, *probe, name="linear_probe"), log=quiet)
-    monkeypatch.setattr(train.Trainer, "train_step", real)
+    train_interrupted(monkeypatch, compose(folder, out, *probe, name="linear_probe"), at_step=4)
     train.train(compose(folder, out, *probe, "resume=true", name="linear_probe"), log=quiet)
     resumed = _params(out / "model_last.pt")
     assert all(torch.allclose(resumed[k], saved[k], atol=1e-6) for k in heads)
