@@ -62,13 +62,16 @@ def triplet_loss(anchor: Tensor, positives: Tensor, negatives: Tensor, margin: f
         positives = positives[:, None]
     if negatives.dim() == 2:
         negatives = negatives[:, None]
-    d_pos, d_neg = _hardest(anchor, positives, negatives)
+    d_pos, d_neg = hardest_distances(anchor, positives, negatives)
     return F.relu(margin + d_pos - d_neg).mean()
 
 
-def _hardest(anchor: Tensor, positives: Tensor, negatives: Tensor) -> tuple[Tensor, Tensor]:
-    """(B,) squared distances of each anchor to its farthest positive and to its nearest negative."""
-    d_pos = ((positives - anchor[:, None]) ** 2).sum(-1).amax(1)
+def hardest_distances(anchor: Tensor, positives: Tensor, negatives: Tensor, positive: str = "hardest"
+                      ) -> tuple[Tensor, Tensor]:
+    """(B,) squared distances of each anchor (B, G) to its farthest positive of (B, P, G) ("nearest":
+    its closest) and to its nearest negative of (B, N, G)."""
+    to_pos = ((positives - anchor[:, None]) ** 2).sum(-1)
+    d_pos = to_pos.amax(1) if positive == "hardest" else to_pos.amin(1)
     d_neg = ((negatives - anchor[:, None]) ** 2).sum(-1).amin(1)
     return d_pos, d_neg
 
@@ -84,9 +87,7 @@ def batch_triplet_loss(anchor: Tensor, positives: Tensor, negatives: Tensor, mar
     anchor (B, G), positives (B, P, G), negatives (B, N, G)."""
     if positive not in ("hardest", "nearest"):
         raise ValueError(f"batch_triplet_loss: positive={positive!r}; choices: hardest, nearest")
-    d_pos, d_neg = _hardest(anchor, positives, negatives)
-    if positive == "nearest":
-        d_pos = ((positives - anchor[:, None]) ** 2).sum(-1).amin(1)
+    d_pos, d_neg = hardest_distances(anchor, positives, negatives, positive)
     return F.relu(margin + d_pos[:, None] - d_neg[None, :]).mean()
 
 

@@ -204,7 +204,7 @@ def loss_config(model_cfg: ModelConfig, weights: LossWeights) -> ModelConfig:
 
 
 class RegistrationStep(nn.Module):
-    def __init__(self, model: LCRNet, loss_cfg: ModelConfig):
+    def __init__(self, model: LCRNet, loss_cfg: ModelConfig, weights: LossWeights | None = None):
         super().__init__()
         self.model, self.loss_cfg = model, loss_cfg
 
@@ -218,7 +218,7 @@ class RegistrationStep(nn.Module):
 class JointStep(nn.Module):
     """Registration losses on (anchor, positive) plus the triplet with one negative."""
 
-    def __init__(self, model: LCRNet, loss_cfg: ModelConfig):
+    def __init__(self, model: LCRNet, loss_cfg: ModelConfig, weights: LossWeights | None = None):
         super().__init__()
         self.model, self.loss_cfg = model, loss_cfg
 
@@ -242,7 +242,7 @@ class ProbeStep(nn.Module):
         self.weights = weights or LossWeights()
 
     def forward(self, batch: dict) -> dict[str, torch.Tensor]:
-        from lcr_core.lcrnet.losses import batch_triplet_loss, triplet_loss
+        from lcr_core.lcrnet.losses import batch_triplet_loss, hardest_distances, triplet_loss
 
         m = self.model
         with torch.no_grad():
@@ -259,9 +259,8 @@ class ProbeStep(nn.Module):
             out["batch_triplet"] = w.batch_triplet * batch_triplet_loss(d_a, d_p, d_n, margin=w.batch_triplet_margin,
                                                                         positive=w.batch_triplet_positive)
         with torch.no_grad():  # logged: a collapsed head shows as both distances near 0
-            pos_d = ((d_p - d_a[:, None]) ** 2).sum(-1).amax(1).mean()
-            neg_d = ((d_n - d_a[:, None]) ** 2).sum(-1).amin(1).mean()
-        return {**out, "total": sum(out.values()), "pos_dist": pos_d, "neg_dist": neg_d}
+            pos_d, neg_d = hardest_distances(d_a, d_p, d_n)
+        return {**out, "total": sum(out.values()), "pos_dist": pos_d.mean(), "neg_dist": neg_d.mean()}
 
 
 # ---- items (built in the data loader: augmentation and pyramids) ----------------------------------
@@ -440,8 +439,7 @@ class Trainer:
         self.state = TrainState()
         self.loss_cfg = loss_config(model_cfg, settings.loss)
         step_cls = {"registration": RegistrationStep, "linear_probe": ProbeStep}.get(settings.strategy, JointStep)
-        self.step_module: nn.Module = ProbeStep(self.model, self.loss_cfg, settings.loss) if step_cls is ProbeStep \
-            else step_cls(self.model, self.loss_cfg)
+        self.step_module: nn.Module = step_cls(self.model, self.loss_cfg, settings.loss)
         if self.dist.world > 1:
             ids = [self.dist.device.index] if cuda else None
             # the descriptor (registration) or the decoder (probe) can be outside a step's loss
