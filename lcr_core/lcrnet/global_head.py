@@ -34,8 +34,9 @@ class NetVLAD(nn.Module):
         """(N, D) features -> (N, K) soft assignment of each (L2-normalised) feature to the clusters."""
         return torch.softmax(self.assign(F.normalize(feats, dim=1)), dim=1)
 
-    def forward(self, feats: Tensor, lengths: Tensor | None = None) -> Tensor:
-        """(N, D) features of stacked clouds -> (B, out_dim) unit descriptors (B = len(lengths))."""
+    def vlad(self, feats: Tensor, lengths: Tensor | None = None) -> Tensor:
+        """(N, D) features of stacked clouds -> (B, K * D) VLAD vectors, normalised per cluster and
+        overall: what the projection reads."""
         lengths = torch.tensor([len(feats)]) if lengths is None else lengths
         x = F.normalize(feats, dim=1)
         soft = torch.softmax(self.assign(x), dim=1)  # (N, K)
@@ -43,7 +44,11 @@ class NetVLAD(nn.Module):
         for xb, ab in zip(torch.split(x, lengths.tolist()), torch.split(soft, lengths.tolist())):
             vlad = ab.T @ xb - ab.sum(0)[:, None] * self.centroids  # (K, D)
             out.append(F.normalize(F.normalize(vlad, dim=1).flatten(), dim=0))
-        y = self.proj(torch.stack(out))
+        return torch.stack(out)
+
+    def forward(self, feats: Tensor, lengths: Tensor | None = None) -> Tensor:
+        """(N, D) features of stacked clouds -> (B, out_dim) unit descriptors (B = len(lengths))."""
+        y = self.proj(self.vlad(feats, lengths))
         if self.gate is not None:
             y = y * torch.sigmoid(self.gate(y))
         return F.normalize(y, dim=1)
@@ -79,6 +84,35 @@ class NetVLAD(nn.Module):
         soft = self.soft_assignment(sample.to(dev))
         entropy = float(-(soft * soft.clamp_min(1e-12).log()).sum(1).mean()) / math.log(k)
         return {"alpha": alpha, "entropy": entropy}
+
+    @torch.no_grad()
+    def init_whitening(self, vlads: Tensor) -> dict[str, float]:
+        """The projection as the PCA whitening of (B, K * D) VLAD vectors of training scans: centred,
+        onto their `out_dim` leading principal directions, each divided by its singular value (Jegou
+        and Chum, ECCV 2012). Unwhitened, a few directions shared by all places (ground, density)
+        carry most of the squared distance; whitened, every direction of place-to-place variation
+        weighs alike. The gate starts neutral (weights 0: a constant factor that the final L2 norm
+        removes). Returns {'scans', 'explained' (variance share of the kept directions)}."""
+        v = vlads.detach().double().cpu()
+        d = self.proj.out_features
+        if v.ndim != 2 or v.shape[1] != self.proj.in_features:
+            raise ValueError(f"NetVLAD.init_whitening: VLAD vectors must be (B, {self.proj.in_features}), "
+                             f"got {tuple(v.shape)}")
+        if len(v) <= d:
+            raise ValueError(f"NetVLAD.init_whitening: {len(v)} scans for {d} output dimensions; "
+                             f"the whitening needs more scans than dimensions")
+        mean = v.mean(0)
+        _, sing, vt = torch.linalg.svd(v - mean, full_matrices=False)
+        if not bool(sing[d - 1] > 1e-9 * sing[0]):
+            raise ValueError(f"NetVLAD.init_whitening: the VLAD vectors span fewer than {d} directions")
+        w = vt[:d] / sing[:d, None]
+        dev, dt = self.proj.weight.device, self.proj.weight.dtype
+        self.proj.weight.copy_(w.to(dev, dt))
+        self.proj.bias.copy_((-(w @ mean)).to(dev, dt))
+        if self.gate is not None:
+            self.gate.weight.zero_()
+            self.gate.bias.zero_()
+        return {"scans": len(v), "explained": float((sing[:d] ** 2).sum() / (sing ** 2).sum())}
 
 
 def assignment_entropy(head: NetVLAD, feats: Tensor) -> float:

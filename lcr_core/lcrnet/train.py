@@ -88,6 +88,10 @@ class RetrievalSettings:
     # linear_probe, new runs only: draw the global head afresh (seeded) before the k-means start, so a
     # probe can start from a checkpoint that already has a trained head (weights/lcrnet_sim.pt)
     reset_head: bool = False
+    # linear_probe, new runs only, not in the paper: after the k-means start, the projection is the
+    # PCA whitening of the VLAD vectors of every cached scan (`NetVLAD.init_whitening`), in closed
+    # form; with epochs: 0 that is the whole stage 2
+    whiten: bool = False
     # linear_probe: decay per step of an exponential moving average of the head's weights (0: off);
     # validation, best.pt and model_last.pt then hold the average, which moves less from step to step
     ema: float = 0.0
@@ -151,9 +155,10 @@ def settings_from_config(cfg) -> tuple[TrainSettings, ModelConfig]:
     if settings.retrieval.ema and (settings.strategy != "linear_probe" or not 0.0 < settings.retrieval.ema < 1.0):
         raise ConfigError(f"train.retrieval.ema={settings.retrieval.ema}: a decay in (0, 1), for the linear_probe "
                           f"strategy only (strategy {settings.strategy!r})")
-    if settings.retrieval.reset_head and settings.strategy != "linear_probe":
-        raise ConfigError(f"train.retrieval.reset_head: only for the linear_probe strategy (strategy "
-                          f"{settings.strategy!r})")
+    for flag in ("reset_head", "whiten"):
+        if getattr(settings.retrieval, flag) and settings.strategy != "linear_probe":
+            raise ConfigError(f"train.retrieval.{flag}: only for the linear_probe strategy (strategy "
+                              f"{settings.strategy!r})")
     if len(settings.augment.scale) != 2:
         raise ConfigError(f"train.augment.scale must be [low, high], got {settings.augment.scale}")
     return settings, model_cfg
@@ -656,6 +661,21 @@ class Trainer:
         self.log(f"train: NetVLAD clusters from k-means on {len(sample)} cached features: assignment entropy "
                  f"{before:.3f} -> {info['entropy']:.3f} (1 = uniform), alpha {info['alpha']:.1f}")
 
+    @torch.no_grad()
+    def _init_whitening(self) -> None:
+        head, dev = self.model.global_head, self.dist.device
+        vlads = torch.cat([head.vlad(f.float().to(dev)) for f in self.features])
+        try:
+            info = head.init_whitening(vlads)
+        except ValueError as exc:
+            raise ConfigError(f"train.retrieval.whiten: {exc} (cache more scans: retrieval.max_cached, "
+                              "or more training frames)") from None
+        if self.dist.world > 1:
+            for p in head.parameters():
+                torch.distributed.broadcast(p.data, 0)
+        self.log(f"train: projection = PCA whitening of the VLAD vectors of {info['scans']} cached scans "
+                 f"({info['explained']:.1%} of their variance kept)")
+
     def _probe_batch(self, batch: dict) -> dict:
         lookup = {int(g): k for k, g in enumerate(self.cached_ids)}
         dev = self.dist.device
@@ -763,6 +783,8 @@ class Trainer:
                 self._reset_head()
             if s.retrieval.init_clusters and st.step == 0 and st.epoch == 0:
                 self._init_clusters()
+            if s.retrieval.whiten and st.step == 0 and st.epoch == 0:
+                self._init_whitening()
             if s.retrieval.ema and self.ema is None:
                 self.ema = {k: p.detach().clone() for k, p in self.model.global_head.named_parameters()}
             if s.validate and self.val_places is not None and not st.epochs:

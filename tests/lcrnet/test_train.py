@@ -15,7 +15,7 @@ from lcr_core.data.io import write_bin, write_kitti_poses
 from lcr_core.data.sim.writer import calib_text
 from lcr_core.errors import ConfigError
 from lcr_core.io import atomic_write_text
-from lcr_core.lcrnet import train
+from lcr_core.lcrnet import checkpoint, train
 from tests.synthetic import pose_xy_yaw, scan_at, street_scene
 
 # a straight drive, 3 m per scan, a scan far down the street (a negative for every other), and a
@@ -163,11 +163,38 @@ def test_probe_from_a_trained_head_with_reset_head_and_the_batch_triplet(folder,
                for r in steps)
 
 
+def test_probe_in_closed_form_whitens_the_cached_scans_descriptors(folder, tmp_path):
+    quiet = lambda *_: None  # noqa: E731
+    small_head = "model.global_dim=4"  # the whitening needs more scans (5) than output dimensions
+    stage1 = tmp_path / "stage1"
+    train.train(compose(folder, stage1, "epochs=1", "validate=false", "steps_per_epoch=1", small_head), log=quiet)
+    probe = [f"init={stage1 / 'model_last.pt'}", "retrieval.batch=2", "retrieval.positives=2",
+             "retrieval.negatives=2", "data.negative_distance=20.0", "retrieval.whiten=true", small_head]
+    out = tmp_path / "white"
+    summary = train.train(compose(folder, out, "epochs=0", *probe, name="linear_probe"), log=quiet)
+    assert summary["steps"] == 0 and summary["best_epoch"] == 0
+    assert "auc" in rows(out / "epochs.csv")[0]
+    model = checkpoint.load(out / "best.pt").eval()
+    cached = torch.load(out / "features.pt", weights_only=True)["features"]
+    with torch.no_grad():
+        y = model.global_head.proj(torch.cat([model.global_head.vlad(f.float()) for f in cached]))
+    assert torch.allclose(y.T @ y, torch.eye(4), atol=1e-4)  # whitened over exactly the cached scans
+    before, after = _params(stage1 / "model_last.pt"), _params(out / "best.pt")
+    assert all(torch.equal(before[k], after[k]) for k in before if not k.startswith("global_head."))
+    wide = tmp_path / "stage1-wide"
+    train.train(compose(folder, wide, "epochs=1", "validate=false", "steps_per_epoch=1"), log=quiet)
+    with pytest.raises(ConfigError, match="retrieval.whiten: .*5 scans for 32 output dimensions"):
+        train.train(compose(folder, tmp_path / "wide", "epochs=0", *probe[1:-1], f"init={wide / 'model_last.pt'}",
+                            name="linear_probe"), log=quiet)
+
+
 def test_batch_triplet_and_reset_head_are_refused_outside_the_probe(folder, tmp_path):
     with pytest.raises(ConfigError, match="loss.batch_triplet"):
         train.settings_from_config(compose(folder, tmp_path / "a", "loss.batch_triplet=1.0"))
     with pytest.raises(ConfigError, match="reset_head"):
         train.settings_from_config(compose(folder, tmp_path / "b", "retrieval.reset_head=true"))
+    with pytest.raises(ConfigError, match="retrieval.whiten"):
+        train.settings_from_config(compose(folder, tmp_path / "d", "retrieval.whiten=true"))
     with pytest.raises(ConfigError, match="batch_triplet_positive='easiest'"):
         train.settings_from_config(compose(folder, tmp_path / "c", "loss.batch_triplet_positive=easiest",
                                            name="linear_probe"))
