@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from lcr_core import se3
 from lcr_core.errors import ConfigError, DataError
 from lcr_core.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from lcr_core.lcrnet import augment as aug
@@ -92,6 +93,10 @@ class RetrievalSettings:
     # PCA whitening of the VLAD vectors of every cached scan (`NetVLAD.init_whitening`), in closed
     # form; with epochs: 0 that is the whole stage 2
     whiten: bool = False
+    # copies of each cached scan at a random yaw whose VLAD vectors join the whitening's fit (each
+    # copy is encoded once more: ~0.1 s a scan): directions that turn with the sensor then count as
+    # variation, not as what sets places apart (revisits in the other direction)
+    whiten_yaw_copies: int = 0
     # linear_probe: decay per step of an exponential moving average of the head's weights (0: off);
     # validation, best.pt and model_last.pt then hold the average, which moves less from step to step
     ema: float = 0.0
@@ -155,6 +160,9 @@ def settings_from_config(cfg) -> tuple[TrainSettings, ModelConfig]:
     if settings.retrieval.ema and (settings.strategy != "linear_probe" or not 0.0 < settings.retrieval.ema < 1.0):
         raise ConfigError(f"train.retrieval.ema={settings.retrieval.ema}: a decay in (0, 1), for the linear_probe "
                           f"strategy only (strategy {settings.strategy!r})")
+    if settings.retrieval.whiten_yaw_copies < 0 or (settings.retrieval.whiten_yaw_copies and not settings.retrieval.whiten):
+        raise ConfigError(f"train.retrieval.whiten_yaw_copies={settings.retrieval.whiten_yaw_copies}: a count >= 0, "
+                          "used with retrieval.whiten=true")
     for flag in ("reset_head", "whiten"):
         if getattr(settings.retrieval, flag) and settings.strategy != "linear_probe":
             raise ConfigError(f"train.retrieval.{flag}: only for the linear_probe strategy (strategy "
@@ -664,7 +672,17 @@ class Trainer:
     @torch.no_grad()
     def _init_whitening(self) -> None:
         head, dev = self.model.global_head, self.dist.device
-        vlads = torch.cat([head.vlad(f.float().to(dev)) for f in self.features])
+        vlads = [head.vlad(f.float().to(dev)) for f in self.features]
+        copies, start = self.s.retrieval.whiten_yaw_copies, time.perf_counter()
+        for k, gid in enumerate(np.repeat(self.cached_ids, copies)):
+            seq, f = self.places.scans[gid]
+            yaw = np.random.default_rng([self.s.seed, 29, k]).uniform(0.0, 2.0 * np.pi)
+            points = self.train_seqs[seq].points(int(f)) @ se3.rot_z(yaw)[:3, :3].T.astype(np.float32)
+            vlads.append(head.vlad(self.model.encoder(self.model.pyramid(points.astype(np.float32)))[-1]))
+            if (k % 200 == 199 or k == len(self.cached_ids) * copies - 1) and self.dist.main:
+                self.log(f"train: whitening, {k + 1}/{len(self.cached_ids) * copies} scans at a random yaw "
+                         f"({time.perf_counter() - start:.0f} s)")
+        vlads = torch.cat(vlads)
         try:
             info = head.init_whitening(vlads)
         except ValueError as exc:
@@ -673,8 +691,8 @@ class Trainer:
         if self.dist.world > 1:
             for p in head.parameters():
                 torch.distributed.broadcast(p.data, 0)
-        self.log(f"train: projection = PCA whitening of the VLAD vectors of {info['scans']} cached scans "
-                 f"({info['explained']:.1%} of their variance kept)")
+        self.log(f"train: projection = PCA whitening of {info['scans']} VLAD vectors ({len(self.features)} cached "
+                 f"scans, {copies} more of each at a random yaw; {info['explained']:.1%} of their variance kept)")
 
     def _probe_batch(self, batch: dict) -> dict:
         lookup = {int(g): k for k, g in enumerate(self.cached_ids)}

@@ -181,6 +181,13 @@ def test_probe_in_closed_form_whitens_the_cached_scans_descriptors(folder, tmp_p
     assert torch.allclose(y.T @ y, torch.eye(4), atol=1e-4)  # whitened over exactly the cached scans
     before, after = _params(stage1 / "model_last.pt"), _params(out / "best.pt")
     assert all(torch.equal(before[k], after[k]) for k in before if not k.startswith("global_head."))
+    logged = []
+    train.train(compose(folder, tmp_path / "yaw", "epochs=0", *probe, "retrieval.whiten_yaw_copies=1",
+                        name="linear_probe"), log=logged.append)
+    assert any("PCA whitening of 10 VLAD vectors (5 cached scans, 1 more of each at a random yaw" in line
+               for line in logged)
+    turned = _params(tmp_path / "yaw" / "best.pt")["global_head.proj.weight"]
+    assert not torch.allclose(turned, after["global_head.proj.weight"])  # the turned copies change the fit
     wide = tmp_path / "stage1-wide"
     train.train(compose(folder, wide, "epochs=1", "validate=false", "steps_per_epoch=1"), log=quiet)
     with pytest.raises(ConfigError, match="retrieval.whiten: .*5 scans for 32 output dimensions"):
@@ -195,6 +202,8 @@ def test_batch_triplet_and_reset_head_are_refused_outside_the_probe(folder, tmp_
         train.settings_from_config(compose(folder, tmp_path / "b", "retrieval.reset_head=true"))
     with pytest.raises(ConfigError, match="retrieval.whiten"):
         train.settings_from_config(compose(folder, tmp_path / "d", "retrieval.whiten=true"))
+    with pytest.raises(ConfigError, match="whiten_yaw_copies=2: .*with retrieval.whiten=true"):
+        train.settings_from_config(compose(folder, tmp_path / "e", "retrieval.whiten_yaw_copies=2", name="linear_probe"))
     with pytest.raises(ConfigError, match="batch_triplet_positive='easiest'"):
         train.settings_from_config(compose(folder, tmp_path / "c", "loss.batch_triplet_positive=easiest",
                                            name="linear_probe"))
