@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lcr_core import cli, se3
+from lcr_core import cli, config, se3
 from plugins.registration.lcrnet import LCRNetLGR, LCRNetRANSAC
 from tests import kitti_loops
 
@@ -34,9 +34,10 @@ def test_lcr_register_prints_the_contract_json(tiny_checkpoint, capsys):
 
 # The shipped weights miss the target on one case by a hair with LGR alone (RRE 5.09 deg against
 # 5 deg, RTE 1.63 m); strict, so this turns red the day a better checkpoint registers it (then drop
-# the marker). With the ICP polish the SLAM configs use (icp_refine) it registers (RRE 0.4 deg).
+# the marker). With the ICP polish the SLAM configs use (icp_refine) it registers.
 _MISSED = {("LCRNetLGR", 958, False)}
-_ICP = {"icp_refine": [3.0, 1.5, 1.0], "icp_refine_voxel": 0.4}  # configs/slam/aloam_lcrnet.yaml: registration
+_SLAM_REGISTRATION = config.compose("aloam_lcrnet").registration  # the polish the SLAM configs use, as they set it
+_ICP = {"icp_refine": list(_SLAM_REGISTRATION.icp_refine), "icp_refine_voxel": float(_SLAM_REGISTRATION.icp_refine_voxel)}
 
 
 def _cases():
