@@ -1,13 +1,10 @@
 # The paper's system: A-LOAM front-end, LCR-Net relocalization of degenerated keyframes and LCR-Net
 # loop closing (NetVLAD retrieval, registration with LGR), iSAM2 back-end.
-# Registration: LGR's pose polished by point-to-plane ICP on the whole scans voxelised at 0.2 m
-# (icp_refine from 3 m down to 0.5 m; kept only when the alignment score rises), scored like the
-# classical plugins (score: fitness). Session 6 chose the whole-scan polish ([3, 1.5, 1] at 0.4 m) over
-# the level-0 one on the held-out suburb. Session 10 added the 0.5 m stage at 0.2 m voxels (the one
-# that beat it on every validation row of pairwise registration in sessions 7-8): with the whitened
-# global head, the 0.4 m polish lost the suburb to aloam_sc_icp (0.0448 against 0.0429 m) and this one
-# wins all four README rows (suburb 0.0419 m; its loops' translation error halves, 1.6 -> 0.7 cm).
-# It costs about 0.52 s a loop instead of 0.44 s (weights/MODEL_CARD.md, session 10). The paper's
+# Registration: LGR's pose polished by point-to-plane ICP on the whole scans voxelised at 0.4 m
+# (icp_refine from 3 m down to 1 m, Scan Context + ICP's schedule; kept only when the alignment score
+# rises), scored like the classical plugins (score: fitness). Session 6: chosen over the level-0 polish
+# [1.0, 0.5] on the held-out suburb (APE 0.0465 -> 0.0432 m), then run unchanged on the other three:
+# sim-demo 0.0155 -> 0.0150, town-01 0.127 -> 0.124, tunnel-02 3.18 -> 3.18 m (README). The paper's
 # score, the mean assignment score, does not separate right from wrong registrations for the sim
 # weights (right ~0.06-0.13, wrong up to 0.12); `score: confidence` brings it back.
 # Thresholds from `lcr calibrate --presets sim-town-00,sim-suburb-00,sim-tunnel-00 --spacing 8
@@ -22,6 +19,9 @@
 # unrelated places at about 1.1-1.7 (the session-5 head: 0.06-0.2); the same command printed 1.39 at
 # the best top-1 F1 (0.848; session 5: 0.122 at 0.742) and min_score 0.4101 at precision 1.0, recall
 # 0.897. rho_s is kept loose on purpose (every top-1 is registered; registration decides, SLAM_NOTES).
+# Session 10: the finer polish [3, 1.5, 1, 0.5] on 0.2 m voxels wins the suburb with that head (0.0419
+# against aloam_sc_icp's 0.0429 m; 0.4 m: 0.0448) but doubles loop closing's time and takes the
+# threaded system below 10 Hz on sim-demo, so it stays an override (weights/MODEL_CARD.md).
 # Rerun the calibration when the weights change.
 defaults:
   - base
@@ -30,8 +30,8 @@ defaults:
   - registration: lcrnet_lgr
 output_dir: outputs/aloam_lcrnet
 registration:
-  icp_refine: [3.0, 1.5, 1.0, 0.5]
-  icp_refine_voxel: 0.2
+  icp_refine: [3.0, 1.5, 1.0]
+  icp_refine_voxel: 0.4
   score: fitness
 relocalization:
   enabled: true

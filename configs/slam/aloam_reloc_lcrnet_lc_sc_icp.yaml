@@ -13,6 +13,6 @@ relocalization:
   rho_s: 2.0            # loose, as in aloam_lcrnet.yaml (the whitened head's distances)
   max_degeneracy: 0.05
   registration:
-    icp_refine: [3.0, 1.5, 1.0, 0.5]
-    icp_refine_voxel: 0.2
+    icp_refine: [3.0, 1.5, 1.0]
+    icp_refine_voxel: 0.4
     score: fitness
