@@ -639,14 +639,26 @@ class Trainer:
         self.model.eval()
         feats, start = [], time.perf_counter()
         for k, gid in enumerate(ids):
-            seq, f = self.places.scans[gid]
-            pyr = self.model.pyramid(self.train_seqs[seq].points(int(f)))
-            feats.append(self.model.encoder(pyr)[-1].half().cpu())
+            feats.append(self._coarsest_features(gid).half().cpu())
             if (k % 50 == 49 or k == len(ids) - 1) and self.dist.main:
                 self.log(f"train: features of {k + 1}/{len(ids)} scans ({time.perf_counter() - start:.0f} s)")
         self.cached_ids, self.features = ids, feats
         if self.dist.main:
             _torch_save(path, {"ids": torch.as_tensor(ids), "features": feats})
+
+    def _coarsest_features(self, gid: int, yaw: float = 0.0) -> torch.Tensor:
+        """The frozen encoder's coarsest features of training scan `gid`, turned by `yaw` (rad) first."""
+        seq, f = self.places.scans[gid]
+        points = self.train_seqs[seq].points(int(f))
+        if yaw:
+            points = (points @ se3.rot_z(yaw)[:3, :3].T.astype(np.float32)).astype(np.float32)
+        return self.model.encoder(self.model.pyramid(points))[-1]
+
+    def _broadcast_head(self) -> None:
+        """Rank 0's global head on every rank (its start is seeded, but keep the ranks bit-identical)."""
+        if self.dist.world > 1:
+            for p in self.model.global_head.parameters():
+                torch.distributed.broadcast(p.data, 0)
 
     def _reset_head(self) -> None:
         """The global head's parameters as a new model of this config draws them (seeded by train.seed)."""
@@ -663,9 +675,7 @@ class Trainer:
         sample = torch.cat([f.float() for f in self.features[::max(1, len(self.features) // 200)]]).to(self.dist.device)
         before = assignment_entropy(head, sample)
         info = head.init_from_features(sample, sharpness=self.s.retrieval.init_sharpness, seed=self.s.seed)
-        if self.dist.world > 1:  # k-means is seeded, but keep the ranks bit-identical
-            for p in head.parameters():
-                torch.distributed.broadcast(p.data, 0)
+        self._broadcast_head()
         self.log(f"train: NetVLAD clusters from k-means on {len(sample)} cached features: assignment entropy "
                  f"{before:.3f} -> {info['entropy']:.3f} (1 = uniform), alpha {info['alpha']:.1f}")
 
@@ -675,10 +685,8 @@ class Trainer:
         vlads = [head.vlad(f.float().to(dev)) for f in self.features]
         copies, start = self.s.retrieval.whiten_yaw_copies, time.perf_counter()
         for k, gid in enumerate(np.repeat(self.cached_ids, copies)):
-            seq, f = self.places.scans[gid]
             yaw = np.random.default_rng([self.s.seed, 29, k]).uniform(0.0, 2.0 * np.pi)
-            points = self.train_seqs[seq].points(int(f)) @ se3.rot_z(yaw)[:3, :3].T.astype(np.float32)
-            vlads.append(head.vlad(self.model.encoder(self.model.pyramid(points.astype(np.float32)))[-1]))
+            vlads.append(head.vlad(self._coarsest_features(int(gid), yaw)))
             if (k % 200 == 199 or k == len(self.cached_ids) * copies - 1) and self.dist.main:
                 self.log(f"train: whitening, {k + 1}/{len(self.cached_ids) * copies} scans at a random yaw "
                          f"({time.perf_counter() - start:.0f} s)")
@@ -688,9 +696,7 @@ class Trainer:
         except ValueError as exc:
             raise ConfigError(f"train.retrieval.whiten: {exc} (cache more scans: retrieval.max_cached, "
                               "or more training frames)") from None
-        if self.dist.world > 1:
-            for p in head.parameters():
-                torch.distributed.broadcast(p.data, 0)
+        self._broadcast_head()
         self.log(f"train: projection = PCA whitening of {info['scans']} VLAD vectors ({len(self.features)} cached "
                  f"scans, {copies} more of each at a random yaw; {info['explained']:.1%} of their variance kept)")
 
