@@ -9,10 +9,10 @@ defaults:
 output_dir: outputs/aloam_reloc_lcrnet_lc_sc_icp
 relocalization:
   enabled: true
-  rho_r: 0.41           # LCR-Net registered as in aloam_lcrnet.yaml (ICP polish, fitness score)
+  rho_r: 0.42           # LCR-Net registered as in aloam_lcrnet.yaml (ICP polish, fitness score)
   rho_s: 2.0            # loose, as in aloam_lcrnet.yaml (the whitened head's distances)
   max_degeneracy: 0.05
   registration:
-    icp_refine: [3.0, 1.5, 1.0]
+    icp_refine: [3.0, 1.5, 1.0, 0.5]
     icp_refine_voxel: 0.4
     score: fitness
