@@ -12,7 +12,7 @@
 # --max-pairs 40 --exclude-recent 25 aloam_lcrnet dataset.azimuths=1024` (training sequences; session 11,
 # the shipped head and the polish above):
 #   loop closing: min_score 0.4185 at precision 1.0, recall 0.90 (120 pairs, 58 right; the 0.5 m stage
-#   lifts a wrong town pair from 0.390 to 0.406, over the 0.41 used before); 0.42 is used;
+#   lifts a wrong town pair from 0.390 to 0.406, 0.004 under the 0.41 used before); 0.42 is used;
 #   relocalization (--stage relocalization --max-degeneracy 0.05): rho_r 0.4127 at precision 1.0,
 #   recall 0.74 (120 pairs, 80 right, 28 degenerate ones rejected; a wrong town pair scores 0.4109,
 #   over 0.41); 0.42 is used.
