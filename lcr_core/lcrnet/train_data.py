@@ -3,6 +3,7 @@ registration pairs and retrieval positives / negatives mined from their ground t
 
 A source entry of the config is one of
   {preset: sim-town-00, seed: 100, stride: 5}         a built-in simulated sequence
+  {preset: sim-town-00, seed: 100, sensor: hdl32}      the same world and route seen by another LiDAR
   {kitti: /data/kitti, sequence: "00", stride: 2}      a folder in KITTI odometry layout
 Only every `stride`-th frame is kept (for the simulator only those frames are rendered), cropped
 to `max_range` and voxelised at `store_voxel`, under `cache_dir`.
@@ -10,6 +11,7 @@ to `max_range` and voxelised at `store_voxel`, under `cache_dir`.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io as _io
 import json
@@ -80,16 +82,24 @@ def _entry(raw) -> dict:
     entry = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else dict(raw)
     if ("preset" in entry) == ("kitti" in entry):
         raise ConfigError(f"data source {entry}: give either 'preset' (a simulated sequence) or 'kitti' (a folder)")
-    allowed = {"preset", "seed", "stride", "kitti", "sequence", "azimuths"}
+    allowed = {"preset", "seed", "stride", "kitti", "sequence", "azimuths", "sensor"}
     unknown = sorted(set(entry) - allowed)
     if unknown:
         raise ConfigError(f"data source {entry}: unknown key(s) {', '.join(unknown)}; keys: {', '.join(sorted(allowed))}")
+    if "sensor" in entry:
+        from lcr_core.data.sim.sensors import SENSORS
+
+        if "preset" not in entry:
+            raise ConfigError(f"data source {entry}: 'sensor' needs a simulated sequence ('preset')")
+        if entry["sensor"] not in SENSORS:
+            raise ConfigError(f"data source {entry}: unknown sensor {entry['sensor']!r}; choices: {', '.join(SENSORS)}")
     return entry
 
 
 def source_name(entry: dict) -> str:
     if "preset" in entry:
-        return f"{entry['preset']}-seed{entry.get('seed', 'default')}"
+        sensor = f"-{entry['sensor']}" if "sensor" in entry else ""
+        return f"{entry['preset']}-seed{entry.get('seed', 'default')}{sensor}"
     return f"kitti-{Path(str(entry['kitti'])).name}-{entry.get('sequence', '00')}"
 
 
@@ -157,6 +167,8 @@ def _sim_source(entry: dict, stride: int, azimuths: int | None):
     from lcr_core.data.sim.sequences import Simulation, get_spec
 
     spec = get_spec(str(entry["preset"]))
+    if "sensor" in entry:
+        spec = dataclasses.replace(spec, sensor=str(entry["sensor"]))
     sim = Simulation(spec, entry.get("seed"), azimuths, threads=1)
     index = np.arange(0, len(sim), stride)
     return sim.lidar_poses(), np.asarray(sim.times, float), index, lambda i: sim.render(i)[0]

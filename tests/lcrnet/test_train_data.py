@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lcr_core import se3
-from lcr_core.errors import DataError
+from lcr_core.errors import ConfigError, DataError
 from lcr_core.lcrnet import augment as aug
 from lcr_core.lcrnet import train_data as td
 
@@ -60,3 +60,26 @@ def test_negatives_are_far_or_from_another_sequence(tmp_path):
     assert set(neg.tolist()) == {4, 5, 6, 7, 8, 9}
     with pytest.raises(DataError, match="negative"):
         td.PlaceIndex(places.scans, places.positives, [seq], 500.0).sample_negatives(0, 1, np.random.default_rng(0))
+
+
+def _elevation_deg(points: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arctan2(points[:, 2], np.linalg.norm(points[:, :2], axis=1)))
+
+
+def test_a_source_can_swap_the_sensor(tmp_path):
+    settings = td.DataSettings(cache_dir=str(tmp_path))
+    base = {"preset": "sim-demo", "stride": 200, "azimuths": 128}
+    own = td.prepare(base, settings)
+    swapped = td.prepare({**base, "sensor": "hdl32"}, settings)
+    assert swapped.name == "sim-demo-seeddefault-hdl32" and own.name == "sim-demo-seeddefault"
+    assert swapped.root != own.root and np.allclose(swapped.poses, own.poses)
+    # HDL-64E looks at most 2 degrees up, HDL-32E up to 10.7: walls above the sensor appear only in the latter
+    assert _elevation_deg(own.points(0)).max() < 3.0 < _elevation_deg(swapped.points(0)).max()
+
+
+def test_bad_sensor_entries_name_the_problem(tmp_path):
+    settings = td.DataSettings(cache_dir=str(tmp_path))
+    with pytest.raises(ConfigError, match="unknown sensor 'vlp99'.*hdl64"):
+        td.prepare({"preset": "sim-demo", "sensor": "vlp99"}, settings)
+    with pytest.raises(ConfigError, match="'sensor' needs a simulated sequence"):
+        td.prepare({"kitti": str(tmp_path), "sensor": "hdl32"}, settings)
