@@ -18,7 +18,9 @@
 #   over 0.41); 0.42 is used.
 # rho_s (squared L2 on unit descriptors, 0..4): session 10's whitened global head puts the top-1 of
 # unrelated places at about 1.1-1.7 (the session-5 head: 0.06-0.2); the same command printed 1.39 at
-# the best top-1 F1 (0.848; session 5: 0.122 at 0.742). rho_s is kept loose on purpose (every top-1 is
+# the best top-1 F1 (0.848; session 5: 0.122 at 0.742); with retrieval from 80 m (session 11,
+# configs/retrieval/lcrnet.yaml) 1.122 at 0.811, and min_score 0.4205 (the midpoint between the highest
+# wrong score, 0.406, and the lowest right one, 0.435). rho_s is kept loose on purpose (every top-1 is
 # registered; registration decides, SLAM_NOTES).
 # Rerun the calibration when the weights change.
 defaults:

@@ -62,8 +62,8 @@ def test_paper_system_short_run_encodes_each_keyframe_once(tiny_checkpoint, sim_
     cfg = config.compose("aloam_lcrnet", _checkpoint_overrides("aloam_lcrnet", tiny_checkpoint) + _short(
         tmp_path, sim_cache) + ["loop_closing.exclude_recent=3", "loop_closing.rho_s=4.0",
                                 "loop_closing.rate_hz=1.0", "loop_closing.describe_every_keyframe=true",
-                                "system.checkpoint_every=10"])
-    assert cfg.retrieval.max_range == cfg.registration.max_range  # so both use one cache of encodings
+                                "system.checkpoint_every=10", "retrieval.max_range=50.0"])
+    assert cfg.retrieval.max_range == cfg.registration.max_range  # same crop: both use one cache of encodings
     cache = common.feature_cache(common.load_model(tiny_checkpoint), 0, cfg.retrieval.max_range)
     before = cache.encoded
     summary = run.run(cfg)
