@@ -96,6 +96,15 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
         register.append(time.perf_counter() - wall)
         register_cpu.append(time.process_time() - cpu)
     register = statistics.median(register)
+    # The target: the median of paired rounds, each a description then a registration from scratch, so
+    # that the host's load of the moment hits both sides of a ratio alike (as bench_lcrnet's model ratio).
+    rounds = []
+    for _ in range(max(repeat, 5)):
+        t0 = time.perf_counter()
+        retrieval.describe(Scan(a))
+        t1 = time.perf_counter()
+        lgr.register(Scan(a), Scan(b))
+        rounds.append((time.perf_counter() - t1) / (t1 - t0))
     # In the SLAM both keyframes were encoded when they were described: what a candidate then costs.
     cached = LCRNetLGR(checkpoint=checkpoint, cache_size=4)
     sa, sb = Scan(a), Scan(b)
@@ -121,7 +130,9 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
             "retrieval_mode_cpu_ms_per_scan": statistics.median(fast_cpu) * 1e3,
             "retrieval_mode_tensor_path_cpu_ms_per_scan": statistics.median(tensor_cpu) * 1e3,
             "registration_mode_ms_per_pair": register * 1e3,
-            "registration_vs_retrieval_ratio": register / describe,
+            "registration_vs_retrieval_ratio_of_medians": register / describe,
+            "registration_vs_retrieval_ratio_rounds": rounds,
+            "registration_vs_retrieval_ratio": statistics.median(rounds),
             "registration_mode_cpu_ms_per_pair": statistics.median(register_cpu) * 1e3,
             # the same ratio in CPU time: less sensitive to other jobs on the machine than wall time
             "registration_vs_retrieval_cpu_ratio": statistics.median(register_cpu) / statistics.median(fast_cpu),

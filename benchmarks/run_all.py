@@ -139,7 +139,7 @@ TARGETS = [
     Target("odometry floam per scan", lambda r: _get(r, "bench_odometry", "floam", "ms_per_scan"),
            "<= 100 ms (10 Hz)", lambda v: v <= 100.0, "ms"),
     Target("LCR-Net registration mode / retrieval mode (plugins)",
-           lambda r: _get(r, "bench_lcrnet_plugins", "registration_vs_retrieval_ratio"), ">= 6x",
+           lambda r: _get(r, "bench_lcrnet_plugins", "registration_vs_retrieval_ratio"), ">= 6x (median of paired rounds)",
            lambda v: v >= 6.0, "x"),
     Target("LCR-Net retrieval mode per scan (plugins)",
            lambda r: _get(r, "bench_lcrnet_plugins", "retrieval_mode_ms_per_scan"), "reported (paper: 50 ms, GPU)",
