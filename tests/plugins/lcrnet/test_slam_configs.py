@@ -83,6 +83,24 @@ def test_paper_system_short_run_encodes_each_keyframe_once(tiny_checkpoint, sim_
     assert isinstance(retrieval, LCRNetRetrieval) and retrieval._model is None and 0 < len(retrieval) <= 10
 
 
+def test_retrieval_and_registration_crops_keep_their_own_encodings(tiny_checkpoint, sim_cache, tmp_path):
+    """The shipped config describes from farther than it registers: each crop has its own cache, the
+    retrieval one encodes every keyframe once, the registration one only the scans of registered pairs."""
+    cfg = config.compose("aloam_lcrnet", _checkpoint_overrides("aloam_lcrnet", tiny_checkpoint) + _short(
+        tmp_path, sim_cache) + ["loop_closing.exclude_recent=3", "loop_closing.rho_s=4.0", "loop_closing.rate_hz=1.0",
+                                "loop_closing.describe_every_keyframe=true"])
+    assert cfg.retrieval.max_range > cfg.registration.max_range
+    model = common.load_model(tiny_checkpoint)
+    wide = common.feature_cache(model, 0, cfg.retrieval.max_range)
+    near = common.feature_cache(model, 0, cfg.registration.max_range)
+    before = wide.encoded, near.encoded
+    summary = run.run(cfg)
+    registered = summary["loops_candidates"] + summary["relocalization_attempts"]
+    assert registered > 0 and wide is not near
+    assert wide.encoded - before[0] == summary["keyframes"]
+    assert 0 < near.encoded - before[1] <= 2 * registered
+
+
 def test_relocalization_ablation_short_run(tiny_checkpoint, sim_cache, tmp_path):
     """Degenerated keyframes (a high threshold flags some of them) are relocalized with LCR-Net
     against the latest well-constrained keyframe; loop closing stays Scan Context + ICP."""
