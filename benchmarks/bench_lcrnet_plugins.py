@@ -89,22 +89,18 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
     common.feature_cache(lgr.model, 0).size = 0  # no plugin before asked for a cache
     retrieval.describe(Scan(a))  # warm-up
     describe, _ = median_time(lambda: retrieval.describe(Scan(a)), repeat)
-    register, result, register_cpu = [], None, []
-    for _ in range(repeat):
+    # The target: the median of paired rounds, each a description then a registration from scratch, so
+    # that the host's load of the moment hits both sides of a ratio alike (as bench_lcrnet's model ratio).
+    register, result, register_cpu, rounds = [], None, [], []
+    for _ in range(max(repeat, 5)):
+        t0 = time.perf_counter()
+        retrieval.describe(Scan(a))
         cpu, wall = time.process_time(), time.perf_counter()
         result = lgr.register(Scan(a), Scan(b))
         register.append(time.perf_counter() - wall)
         register_cpu.append(time.process_time() - cpu)
+        rounds.append(register[-1] / (wall - t0))
     register = statistics.median(register)
-    # The target: the median of paired rounds, each a description then a registration from scratch, so
-    # that the host's load of the moment hits both sides of a ratio alike (as bench_lcrnet's model ratio).
-    rounds = []
-    for _ in range(max(repeat, 5)):
-        t0 = time.perf_counter()
-        retrieval.describe(Scan(a))
-        t1 = time.perf_counter()
-        lgr.register(Scan(a), Scan(b))
-        rounds.append((time.perf_counter() - t1) / (t1 - t0))
     # In the SLAM both keyframes were encoded when they were described: what a candidate then costs.
     cached = LCRNetLGR(checkpoint=checkpoint, cache_size=4)
     sa, sb = Scan(a), Scan(b)
