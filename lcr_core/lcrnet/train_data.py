@@ -87,12 +87,14 @@ def _entry(raw) -> dict:
     if unknown:
         raise ConfigError(f"data source {entry}: unknown key(s) {', '.join(unknown)}; keys: {', '.join(sorted(allowed))}")
     if "sensor" in entry:
-        from lcr_core.data.sim.sensors import SENSORS
+        from lcr_core.data.sim.sensors import sensor
 
         if "preset" not in entry:
             raise ConfigError(f"data source {entry}: 'sensor' needs a simulated sequence ('preset')")
-        if entry["sensor"] not in SENSORS:
-            raise ConfigError(f"data source {entry}: unknown sensor {entry['sensor']!r}; choices: {', '.join(SENSORS)}")
+        try:
+            sensor(str(entry["sensor"]))
+        except ConfigError as exc:
+            raise ConfigError(f"data source {entry}: {exc}") from None
     return entry
 
 
