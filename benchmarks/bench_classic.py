@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -21,7 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/_timing.p
 from _timing import median_time  # noqa: E402
 
 from lcr_core import se3  # noqa: E402
-from lcr_core.types import Scan  # noqa: E402
+from lcr_core.slam.keyframe_map import KeyframeMap  # noqa: E402
+from lcr_core.types import Keyframe, Scan  # noqa: E402
 from plugins.backend.isam2 import ISAM2Backend  # noqa: E402
 from plugins.registration.fpfh_ransac import FPFHRansacRegistration  # noqa: E402
 from plugins.registration.icp import ICPRegistration  # noqa: E402
@@ -93,25 +95,45 @@ def bench_registration(pairs) -> dict:
 
 
 def bench_isam2(nodes: int) -> dict:
-    backend = ISAM2Backend()
+    """iSAM2 through the SLAM's keyframe map: one update per keyframe, then a loop across the whole
+    circle in another thread (as loop closing runs it) while tracking adds one keyframe: how long
+    that keyframe waited is the stall a loop update costs tracking."""
+    kmap = KeyframeMap(ISAM2Backend())
     step = se3.make(se3.rot_z(2 * np.pi / nodes), (2 * np.pi * 100.0 / nodes, 0.0, 0.0))  # one 100 m circle
     rng = np.random.default_rng(0)
     pose, per_node = np.eye(4), []
-    backend.add_node(0, pose)
-    for k in range(1, nodes):
+
+    def keyframe(k: int) -> Keyframe:
+        return Keyframe(k, k, Scan(np.zeros((1, 3)), index=k), pose)
+
+    kmap.add(keyframe(0), None, None)
+    for k in range(1, nodes + 1):
         rel = step @ se3.make(se3.rot_z(rng.normal(0, 1e-3)), (*rng.normal(0, 0.01, 2), 0.0))
         pose = pose @ rel
+        if k == nodes:
+            break
         t = time.perf_counter()
-        backend.add_node(k, pose)
-        backend.add_odometry(k - 1, k, rel)
-        backend.optimize()
+        kmap.add(keyframe(k), rel, None)
+        kmap.backend.optimize()  # iSAM2's incremental update alone (the SLAM runs one per loop, not per node)
         per_node.append(time.perf_counter() - t)
+    loop = {}
+
+    def close_the_loop() -> None:
+        t = time.perf_counter()
+        kmap.add_constraint(nodes - 1, 0, se3.invert(step), None)
+        loop["s"] = time.perf_counter() - t
+
+    worker = threading.Thread(target=close_the_loop)
+    worker.start()
+    while not kmap._solve.locked() and worker.is_alive():  # the update has begun
+        time.sleep(1e-4)
     t = time.perf_counter()
-    backend.add_loop(nodes - 1, 0, se3.invert(step))
-    backend.optimize()
-    loop = time.perf_counter() - t
+    kmap.add(keyframe(nodes), rel, None)
+    stall = time.perf_counter() - t
+    worker.join()
     return {"isam2_nodes": nodes, "isam2_node_ms": statistics.median(per_node) * 1e3,
-            "isam2_node_max_ms": max(per_node) * 1e3, "isam2_loop_ms": loop * 1e3}
+            "isam2_node_max_ms": max(per_node) * 1e3, "isam2_loop_ms": loop["s"] * 1e3,
+            "isam2_tracking_stall_ms": stall * 1e3}
 
 
 def run(keys: int = 5000, nodes: int = 5000) -> dict:

@@ -1,4 +1,10 @@
-"""The keyframes and the pose graph, shared by the three threads behind one lock."""
+"""The keyframes and the pose graph, shared by the three threads.
+
+Two locks: `lock` guards the keyframes and their current poses and is only ever held briefly;
+`_solve` serialises the backend, whose loop updates take long on a large graph (half a second at
+5,000 keyframes). Tracking never waits for one: a keyframe it adds meanwhile takes its pose from the
+poses known so far and enters the backend at the next chance. Lock order: `_solve`, then `lock`.
+"""
 
 from __future__ import annotations
 
@@ -32,8 +38,11 @@ class KeyframeMap:
         self.backend = backend
         self.keyframes: list[Keyframe] = []
         self.lock = threading.RLock()
+        self._solve = threading.Lock()
         self._descriptors: dict[tuple[int, int], np.ndarray] = {}
-        self._cache: dict[int, np.ndarray] | None = None
+        self._poses: dict[int, np.ndarray] = {}  # every keyframe's current world pose
+        # Keyframes not yet in the backend, oldest first: (id, previous id, relative, information).
+        self._pending: list[tuple[int, int | None, np.ndarray | None, np.ndarray | None]] = []
         # Per keyframe, from the first, in the world frame: the odometry edges' translational
         # standard deviations (matrix square roots) summed linearly, i.e. as fully correlated errors
         # (drift and a tunnel's bias are systematic, not a random walk); the same for their
@@ -43,8 +52,9 @@ class KeyframeMap:
 
     def __getstate__(self) -> dict:
         # Scans stay out of checkpoints (megabytes each): `restore_scans` reads them back.
+        self.flush()
         state = self.__dict__.copy()
-        del state["lock"]
+        del state["lock"], state["_solve"]
         state["keyframes"] = [dataclasses.replace(kf, scan=None) for kf in self.keyframes]
         return state
 
@@ -57,40 +67,73 @@ class KeyframeMap:
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self.lock = threading.RLock()
+        self._solve = threading.Lock()
 
     def add(self, kf: Keyframe, relative: np.ndarray | None, information: np.ndarray | None) -> np.ndarray:
         """Insert a keyframe chained to the previous one; returns its initial world pose."""
         with self.lock:
             if self.keyframes:
                 prev = self.keyframes[-1]
-                pose = self.pose(prev.id) @ relative
-                self.backend.add_node(kf.id, pose)
-                self.backend.add_odometry(prev.id, kf.id, relative, information)
+                pose = self._poses[prev.id] @ relative
                 sigma, weak = _sqrt_parts(information)
                 R = prev.odom_pose[:3, :3]
                 self._chain_sigma.append(self._chain_sigma[-1] + R @ sigma @ R.T)
                 self._chain_weak.append(self._chain_weak[-1] + R @ weak @ R.T)
+                self._pending.append((kf.id, prev.id, relative, information))
             else:
                 pose = np.eye(4)
-                self.backend.add_node(kf.id, pose)
                 self._chain_sigma.append(np.zeros((3, 3)))
                 self._chain_weak.append(np.zeros((3, 3)))
+                self._pending.append((kf.id, None, None, None))
             self.keyframes.append(kf)
-            self._cache = None
-            return pose
+            self._poses[kf.id] = pose
+        self.flush(wait=False)
+        return pose
+
+    def flush(self, wait: bool = True) -> bool:
+        """Hand the pending keyframes to the backend; without `wait`, only if no update is running."""
+        if not self._solve.acquire(blocking=wait):
+            return False
+        try:
+            self._flush_locked()
+        finally:
+            self._solve.release()
+        return True
+
+    def _flush_locked(self) -> None:
+        with self.lock:
+            pending, self._pending = self._pending, []
+            initial = {key: self._poses[key] for key, *_ in pending}
+        for key, prev, relative, information in pending:
+            self.backend.add_node(key, initial[key])
+            if prev is not None:
+                self.backend.add_odometry(prev, key, relative, information)
+
+    def optimize(self) -> None:
+        """Update the backend; then the poses of keyframes added meanwhile follow their predecessors'."""
+        with self._solve:
+            self._flush_locked()
+            self._optimize_locked()
+
+    def _optimize_locked(self) -> None:
+        self.backend.optimize()
+        estimate = self.backend.poses()
+        with self.lock:
+            self._poses.update(estimate)
+            for key, prev, relative, _ in self._pending:
+                if prev is not None:
+                    self._poses[key] = self._poses[prev] @ relative
 
     def pose(self, key: int) -> np.ndarray:
         with self.lock:
-            if self._cache is None:
-                self._cache = self.backend.poses()
-            return self._cache[key]
+            return self._poses[key]
 
     def add_constraint(self, i: int, j: int, relative: np.ndarray, information: np.ndarray,
                        robust: bool = True) -> None:
-        with self.lock:
+        with self._solve:
+            self._flush_locked()
             self.backend.add_loop(i, j, relative, information, robust=robust)
-            self.backend.optimize()
-            self._cache = None
+            self._optimize_locked()
 
     def chain(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
         """World-frame translational standard deviation (3x3, a matrix square root) the odometry edges

@@ -241,9 +241,7 @@ class SlamSystem:
         for worker in self._workers.values():
             worker.stop()
         self.check_workers()
-        with self.kmap.lock:
-            self.kmap.backend.optimize()
-            self.kmap._cache = None
+        self.kmap.optimize()
 
     # ---- checkpoints (resume=true) -------------------------------------------------------------
     def __getstate__(self) -> dict:
