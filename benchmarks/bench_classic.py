@@ -106,12 +106,13 @@ def bench_isam2(nodes: int) -> dict:
     def keyframe(k: int) -> Keyframe:
         return Keyframe(k, k, Scan(np.zeros((1, 3)), index=k), pose)
 
+    def noisy_step() -> np.ndarray:
+        return step @ se3.make(se3.rot_z(rng.normal(0, 1e-3)), (*rng.normal(0, 0.01, 2), 0.0))
+
     kmap.add(keyframe(0), None, None)
-    for k in range(1, nodes + 1):
-        rel = step @ se3.make(se3.rot_z(rng.normal(0, 1e-3)), (*rng.normal(0, 0.01, 2), 0.0))
+    for k in range(1, nodes):
+        rel = noisy_step()
         pose = pose @ rel
-        if k == nodes:
-            break
         t = time.perf_counter()
         kmap.add(keyframe(k), rel, None)
         kmap.backend.optimize()  # iSAM2's incremental update alone (the SLAM runs one per loop, not per node)
@@ -127,6 +128,8 @@ def bench_isam2(nodes: int) -> dict:
     worker.start()
     while not kmap._solve.locked() and worker.is_alive():  # the update has begun
         time.sleep(1e-4)
+    rel = noisy_step()
+    pose = pose @ rel
     t = time.perf_counter()
     kmap.add(keyframe(nodes), rel, None)
     stall = time.perf_counter() - t

@@ -88,19 +88,19 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
     lgr = LCRNetLGR(checkpoint=checkpoint, cache_size=0)
     common.feature_cache(lgr.model, 0).size = 0  # no plugin before asked for a cache
     retrieval.describe(Scan(a))  # warm-up
-    describe, _ = median_time(lambda: retrieval.describe(Scan(a)), repeat)
     # The target: the median of paired rounds, each a description then a registration from scratch, so
     # that the host's load of the moment hits both sides of a ratio alike (as bench_lcrnet's model ratio).
-    register, result, register_cpu, rounds = [], None, [], []
+    describe, register, result, register_cpu, rounds = [], [], None, [], []
     for _ in range(max(repeat, 5)):
         t0 = time.perf_counter()
         retrieval.describe(Scan(a))
         cpu, wall = time.process_time(), time.perf_counter()
         result = lgr.register(Scan(a), Scan(b))
+        describe.append(wall - t0)
         register.append(time.perf_counter() - wall)
         register_cpu.append(time.process_time() - cpu)
-        rounds.append(register[-1] / (wall - t0))
-    register = statistics.median(register)
+        rounds.append(register[-1] / describe[-1])
+    describe, register = statistics.median(describe), statistics.median(register)
     # In the SLAM both keyframes were encoded when they were described: what a candidate then costs.
     cached = LCRNetLGR(checkpoint=checkpoint, cache_size=4)
     sa, sb = Scan(a), Scan(b)
