@@ -58,11 +58,16 @@ def test_config_composes_and_builds(name, tiny_checkpoint):
         assert system.loop_closer.retrieval.model is reloc.registration.model
 
 
+def _describing_every_keyframe(tiny_checkpoint, sim_cache, tmp_path, *extra):
+    """aloam_lcrnet on a short run where every keyframe is described and every candidate registered."""
+    return config.compose("aloam_lcrnet", _checkpoint_overrides("aloam_lcrnet", tiny_checkpoint) + _short(
+        tmp_path, sim_cache) + ["loop_closing.exclude_recent=3", "loop_closing.rho_s=4.0", "loop_closing.rate_hz=1.0",
+                                "loop_closing.describe_every_keyframe=true", *extra])
+
+
 def test_paper_system_short_run_encodes_each_keyframe_once(tiny_checkpoint, sim_cache, tmp_path):
-    cfg = config.compose("aloam_lcrnet", _checkpoint_overrides("aloam_lcrnet", tiny_checkpoint) + _short(
-        tmp_path, sim_cache) + ["loop_closing.exclude_recent=3", "loop_closing.rho_s=4.0",
-                                "loop_closing.rate_hz=1.0", "loop_closing.describe_every_keyframe=true",
-                                "system.checkpoint_every=10", "retrieval.max_range=50.0"])
+    cfg = _describing_every_keyframe(tiny_checkpoint, sim_cache, tmp_path, "system.checkpoint_every=10",
+                                     "retrieval.max_range=50.0")
     assert cfg.retrieval.max_range == cfg.registration.max_range  # same crop: both use one cache of encodings
     cache = common.feature_cache(common.load_model(tiny_checkpoint), 0, cfg.retrieval.max_range)
     before = cache.encoded
@@ -86,9 +91,7 @@ def test_paper_system_short_run_encodes_each_keyframe_once(tiny_checkpoint, sim_
 def test_retrieval_and_registration_crops_keep_their_own_encodings(tiny_checkpoint, sim_cache, tmp_path):
     """The shipped config describes from farther than it registers: each crop has its own cache, the
     retrieval one encodes every keyframe once, the registration one only the scans of registered pairs."""
-    cfg = config.compose("aloam_lcrnet", _checkpoint_overrides("aloam_lcrnet", tiny_checkpoint) + _short(
-        tmp_path, sim_cache) + ["loop_closing.exclude_recent=3", "loop_closing.rho_s=4.0", "loop_closing.rate_hz=1.0",
-                                "loop_closing.describe_every_keyframe=true"])
+    cfg = _describing_every_keyframe(tiny_checkpoint, sim_cache, tmp_path)
     assert cfg.retrieval.max_range > cfg.registration.max_range
     model = common.load_model(tiny_checkpoint)
     wide = common.feature_cache(model, 0, cfg.retrieval.max_range)
