@@ -126,7 +126,7 @@ def bench_isam2(nodes: int) -> dict:
 
     worker = threading.Thread(target=close_the_loop)
     worker.start()
-    while not kmap._solve.locked() and worker.is_alive():  # the update has begun
+    while not kmap.updating and worker.is_alive():  # the update has begun
         time.sleep(1e-4)
     rel = noisy_step()
     pose = pose @ rel

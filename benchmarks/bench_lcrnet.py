@@ -43,6 +43,9 @@ from lcr_core.lcrnet.preprocess import Pyramid, calibrate_neighbor_limits, level
 from lcr_core.nn import grid_search, kpconv_kernels  # noqa: E402
 
 KITTI = ROOT.parent / "shared" / "data" / "kitti00_loops"
+# Paired rounds behind the mode ratio: single rounds range about 4.4-6.6x on this host (its speed
+# changes in phases of seconds), so a median of 5 moved by several tenths between runs.
+RATIO_ROUNDS = 15
 
 
 def _pair() -> tuple[str, np.ndarray, np.ndarray]:
@@ -227,7 +230,7 @@ def run(config: str = "small", repeats: int = 3, threads: int | None = None, cal
     # make bench's target: the median of paired rounds, each a retrieval then a pair from scratch, so
     # the load of the moment (this host's neighbours) hits both sides of a ratio alike
     rounds = []
-    for _ in range(max(repeats, 5)):
+    for _ in range(max(repeats, RATIO_ROUNDS)):
         t0 = time.perf_counter()
         model.describe(pa)
         t1 = time.perf_counter()

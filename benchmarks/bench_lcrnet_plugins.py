@@ -46,6 +46,7 @@ from plugins.retrieval.lcrnet import KeyIndex, LCRNetRetrieval  # noqa: E402
 
 KITTI = ROOT.parent / "shared" / "data" / "kitti00_loops"
 WEIGHTS = ROOT / "weights" / "lcrnet_sim.pt"
+RATIO_ROUNDS = 15  # paired rounds behind the mode ratio (see bench_lcrnet.RATIO_ROUNDS)
 
 
 
@@ -91,7 +92,7 @@ def bench_modes(checkpoint: str, a: np.ndarray, b: np.ndarray, repeat: int) -> d
     # The target: the median of paired rounds, each a description then a registration from scratch, so
     # that the host's load of the moment hits both sides of a ratio alike (as bench_lcrnet's model ratio).
     describe, register, result, register_cpu, rounds = [], [], None, [], []
-    for _ in range(max(repeat, 5)):
+    for _ in range(max(repeat, RATIO_ROUNDS)):
         t0 = time.perf_counter()
         retrieval.describe(Scan(a))
         cpu, wall = time.process_time(), time.perf_counter()

@@ -90,6 +90,11 @@ class KeyframeMap:
         self.flush(wait=False)
         return pose
 
+    @property
+    def updating(self) -> bool:
+        """Whether the backend is busy now (a loop update, or pending keyframes being handed over)."""
+        return self._solve.locked()
+
     def flush(self, wait: bool = True) -> bool:
         """Hand the pending keyframes to the backend; without `wait`, only if no update is running."""
         if not self._solve.acquire(blocking=wait):

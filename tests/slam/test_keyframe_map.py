@@ -34,7 +34,7 @@ def test_a_keyframe_added_during_a_loop_update_does_not_wait_and_follows_the_cor
     loop = threading.Thread(target=kmap.add_constraint, args=(0, 5, se3.make(translation=(5.5, 0, 0)),
                                                               np.eye(6) * 1e4))
     loop.start()
-    assert started.wait(10)
+    assert started.wait(10) and kmap.updating
     t0 = time.perf_counter()
     pose = kmap.add(_keyframe(6), step, None)  # tracking, meanwhile
     waited = time.perf_counter() - t0
@@ -42,7 +42,7 @@ def test_a_keyframe_added_during_a_loop_update_does_not_wait_and_follows_the_cor
     assert np.allclose(pose[:3, 3], (6, 0, 0)) and np.allclose(kmap.pose(6), pose)
     release.set()
     loop.join(10)
-    assert not loop.is_alive()
+    assert not loop.is_alive() and not kmap.updating
     # The loop moved keyframe 5; the keyframe added meanwhile moved with it, and reaches the backend next time.
     moved = kmap.pose(5)[0, 3]
     assert moved > 5.1 and np.isclose(kmap.pose(6)[0, 3], moved + 1.0)
