@@ -1,10 +1,13 @@
 """Per-scan time of the odometry plugins: kiss_icp (plugin vs kiss-icp called directly), aloam, floam.
 
-Usage: python benchmarks/bench_odometry.py [--beams 64] [--azimuths 1024] [--scans 20] [--repeats 5]
+Usage: python benchmarks/bench_odometry.py [--beams 64] [--azimuths 1024] [--scans 20] [--repeats 12]
 `run(scans=None) -> dict` is what `make bench` calls; without scans it ray-casts a drive through
 tests/synthetic.py's street (with street furniture). Times are medians over interleaved repeats of the mean
 per-scan wall time, and process CPU time next to it (the machines are shared and noisy), after one
-warm-up round; the kiss_icp overhead is the median of the rounds' plugin/direct ratios.
+warm-up round; the kiss_icp overhead is the median of the rounds' plugin/direct ratios. The rounds
+alternate which case runs first, and an even number of them (the default) runs each order equally
+often: on this host the case that opens a round ran about 2.5 % slower (paired ratios 1.09 with
+kiss-icp first, 1.14 with the plugin first, in one 12-round run), so an odd count biased the median.
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ def _plugin(name):
     return build
 
 
-def run(scans=None, repeats: int = 7, dense: bool = True) -> dict:
+def run(scans=None, repeats: int = 12, dense: bool = True) -> dict:
     """`dense`: also compare kiss_icp plugin and direct on 64 x 2048 scans (KITTI's density, about
     120k points): the plugin's degeneracy costs about 2 ms a scan whatever the scan's size."""
     out = _run(scans if scans is not None else make_scans(), repeats)
@@ -102,7 +105,7 @@ def main() -> None:
     ap.add_argument("--beams", type=int, default=64)
     ap.add_argument("--azimuths", type=int, default=1024)
     ap.add_argument("--scans", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=12)
     a = ap.parse_args()
     run(make_scans(a.scans, a.beams, a.azimuths), repeats=a.repeats)
 
