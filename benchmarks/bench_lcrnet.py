@@ -174,8 +174,34 @@ def numba_first_call() -> dict:
 
 
 @torch.no_grad()
+def mode_ratio_rounds(model: LCRNet, pa: Pyramid, pb: Pyramid, rounds: int) -> list[float]:
+    """Paired rounds, each a retrieval then a pair from scratch (encoder, decoder, matching, solver
+    for both scans), so the load of the moment (this host's neighbours) hits both sides alike."""
+    ratios = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        model.describe(pa)
+        t1 = time.perf_counter()
+        model.match(model.encode(pa), model.encode(pb))
+        ratios.append((time.perf_counter() - t1) / (t1 - t0))
+    return ratios
+
+
+@torch.no_grad()
+def paper_size_ratio(pa_points: np.ndarray, pb_points: np.ndarray, rounds: int = 5) -> dict:
+    """The same ratio for configs/model/full.yaml (the paper's widths, random weights): whether the
+    small model's ratio is its own or the CPU's (each round takes about 2 s)."""
+    torch.manual_seed(0)
+    model = LCRNet(load_config("full")).eval()
+    pa, pb = model.pyramid(pa_points), model.pyramid(pb_points)
+    model.match(model.encode(pa), model.encode(pb))  # warm-up
+    ratios = mode_ratio_rounds(model, pa, pb, rounds)
+    return {"ratio": statistics.median(ratios), "rounds": ratios}
+
+
+@torch.no_grad()
 def run(config: str = "small", repeats: int = 3, threads: int | None = None, calibrate: bool = True,
-        first_call: bool = True) -> dict:
+        first_call: bool = True, paper_size: bool = True) -> dict:
     if threads:
         torch.set_num_threads(threads)
     cfg = load_config(config)
@@ -227,21 +253,15 @@ def run(config: str = "small", repeats: int = 3, threads: int | None = None, cal
     result["match_cached_s_per_pair"] = statistics.median(t_match)  # RoFormer .. solver, features cached
     result["pair_from_scratch_s"] = 2 * t_encode_full + statistics.median(t_match)
     result["pair_from_scratch_vs_retrieval_ratio_of_medians"] = result["pair_from_scratch_s"] / t_describe
-    # make bench's target: the median of paired rounds, each a retrieval then a pair from scratch, so
-    # the load of the moment (this host's neighbours) hits both sides of a ratio alike
-    rounds = []
-    for _ in range(max(repeats, RATIO_ROUNDS)):
-        t0 = time.perf_counter()
-        model.describe(pa)
-        t1 = time.perf_counter()
-        model.match(model.encode(pa), model.encode(pb))
-        rounds.append((time.perf_counter() - t1) / (t1 - t0))
+    rounds = mode_ratio_rounds(model, pa, pb, max(repeats, RATIO_ROUNDS))  # make bench's target
     result["pair_from_scratch_vs_retrieval_ratio_rounds"] = rounds
     result["pair_from_scratch_vs_retrieval_ratio"] = statistics.median(rounds)
     result["nodes"] = [len(out["nodes_a"]), len(out["nodes_b"])]
     result["correspondences"] = len(out["corr_a"])
     cached = sum(x.numel() * x.element_size() for x in (fa.points, fa.coarse_points, fa.coarse_feats, fa.dense))
     result["cached_feature_mb_per_scan"] = cached / 2**20
+    if paper_size and config != "full":
+        result["paper_size_pair_from_scratch_vs_retrieval"] = paper_size_ratio(a, b)
     return result
 
 

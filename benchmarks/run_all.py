@@ -38,7 +38,7 @@ QUICK: dict[str, dict] = {
     "bench_classic": {"keys": 2000, "nodes": 2000},
     "bench_odometry": {"repeats": 1},
     "bench_sim": {"repeats": 3},
-    "bench_lcrnet": {"repeats": 1},
+    "bench_lcrnet": {"repeats": 1, "paper_size": False},
 }
 
 
@@ -147,6 +147,9 @@ TARGETS = [
     Target("LCR-Net one pair from scratch / retrieval per scan (model, 1 torch thread)",
            lambda r: _get(r, "bench_lcrnet", "pair_from_scratch_vs_retrieval_ratio"), ">= 6x (median of paired rounds)",
            lambda v: v >= 6.0, "x"),
+    Target("the same at the paper's sizes (configs/model/full.yaml, random weights)",
+           lambda r: _get(r, "bench_lcrnet", "paper_size_pair_from_scratch_vs_retrieval", "ratio"),
+           "reported (is the ratio the model's or the CPU's?)", None, "x"),
     Target("LGR vs RANSAC, same matches (solvers, 1 torch thread)",
            lambda r: _get(r, "bench_solvers", "lgr_speedup"),
            ">= 20x", lambda v: v >= 20.0, "x"),
