@@ -36,16 +36,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/_timing.py (a site package is named "benchmarks")
-from _timing import median_time  # noqa: E402
+from _timing import RATIO_ROUNDS, median_time  # noqa: E402
 
 from lcr_core.lcrnet.model import LCRNet, ModelConfig  # noqa: E402
 from lcr_core.lcrnet.preprocess import Pyramid, calibrate_neighbor_limits, level_voxel_sizes, voxelize  # noqa: E402
 from lcr_core.nn import grid_search, kpconv_kernels  # noqa: E402
 
 KITTI = ROOT.parent / "shared" / "data" / "kitti00_loops"
-# Paired rounds behind the mode ratio: single rounds range about 4.4-6.6x on this host (its speed
-# changes in phases of seconds), so a median of 5 moved by several tenths between runs.
-RATIO_ROUNDS = 15
 
 
 def _pair() -> tuple[str, np.ndarray, np.ndarray]:

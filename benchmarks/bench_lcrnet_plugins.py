@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/_timing.py (a site package is named "benchmarks")
-from _timing import median_time  # noqa: E402
+from _timing import RATIO_ROUNDS, median_time  # noqa: E402
 
 from lcr_core.geometry import solvers  # noqa: E402
 from lcr_core.lcrnet import checkpoint as ckpt_mod  # noqa: E402
@@ -46,7 +46,6 @@ from plugins.retrieval.lcrnet import KeyIndex, LCRNetRetrieval  # noqa: E402
 
 KITTI = ROOT.parent / "shared" / "data" / "kitti00_loops"
 WEIGHTS = ROOT / "weights" / "lcrnet_sim.pt"
-RATIO_ROUNDS = 15  # paired rounds behind the mode ratio (see bench_lcrnet.RATIO_ROUNDS)
 
 
 
