@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pickle
 import time
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -92,24 +93,34 @@ def load_checkpoint(path: Path, cfg: DictConfig) -> tuple[SlamSystem, int, float
     return state["system"], int(state["next_index"]), float(state["elapsed"])
 
 
-def _prefetched(system: SlamSystem, dataset, first: int, n: int):
-    """(i, scan, prepared) for i in [first, n): scan i + 1 is read and prepared on a second thread
-    while scan i is tracked (A-LOAM's feature extraction is a node of its own). numpy, scipy and
-    Open3D release the GIL in their loops, so on two cores this hides most of the preparation."""
+# Scans read and prepared ahead of tracking, by mode. In sync mode a loop closure or relocalization
+# runs in the tracking thread (up to ~0.8 s) and the preparation keeps going meanwhile instead of idling
+# after one scan; in threaded mode those threads use the second core then, and running further ahead
+# only leaves them more to finish at the end. Measured on aloam_lcrnet, 150 frames, two A/B rounds:
+# sync 10.5 / 11.2 Hz at 1 ahead, 12.2 / 12.8 at 4; threaded 12.2 / 13.1 at 1, 11.1 / 12.5 at 4.
+PREFETCH = {"sync": 4, "threaded": 1}
+
+
+def _prefetched(system: SlamSystem, dataset, first: int, n: int, depth: int):
+    """(i, scan, prepared) for i in [first, n): the next `depth` scans are read and prepared, in
+    order, on a second thread while scan i is tracked (A-LOAM's feature extraction is a node of its
+    own). numpy, scipy and Open3D release the GIL in their loops, so on two cores this hides most
+    of the preparation."""
     def load(i: int):
         scan = dataset[i]
         return scan, system.prepare(scan)
 
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="lcr-prefetch") as pool:
-        ahead = pool.submit(load, first) if first < n else None
+        ahead = deque(pool.submit(load, j) for j in range(first, min(first + depth, n)))
         for i in range(first, n):
-            scan, prepared = ahead.result()
-            ahead = pool.submit(load, i + 1) if i + 1 < n else None
+            scan, prepared = ahead.popleft().result()
+            if i + depth < n:
+                ahead.append(pool.submit(load, i + depth))
             try:
                 yield i, scan, prepared
             except GeneratorExit:
-                if ahead is not None:
-                    ahead.cancel()
+                for future in ahead:
+                    future.cancel()
                 raise
 
 
@@ -136,7 +147,7 @@ def run(cfg: DictConfig, registry: Registry | None = None) -> dict:
     try:
         with _progress(settings.progress, n) as progress:
             task = progress.add_task("slam", total=n, completed=first, info="")
-            for i, scan, prepared in _prefetched(system, dataset, first, n):
+            for i, scan, prepared in _prefetched(system, dataset, first, n, PREFETCH[settings.mode]):
                 system.track(scan, prepared)
                 if settings.checkpoint_every > 0 and (i + 1) % settings.checkpoint_every == 0 and i + 1 < n:
                     save_checkpoint(checkpoint, cfg, system, i + 1, time.perf_counter() - start)

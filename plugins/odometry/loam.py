@@ -34,8 +34,14 @@ from plugins.odometry.degeneracy import (
     translational_eigen,
     weak_prior,
 )
+from lcr_core.nn.grid_knn import knn_within, radius_knn
+from plugins.odometry import loam_kernels
 from plugins.odometry.features import Features, extract_features
 from plugins.odometry.linalg3 import covariances, eigvalsh3, eigvec3
+
+# The compiled neighbour search and fits (Numba): the same neighbours as the KD-tree and the same
+# fits as the numpy path to ~1e-7 (tests compare both); False runs the numpy path.
+COMPILED = radius_knn is not None and loam_kernels.fit_planes is not None
 
 
 def _exp(delta: np.ndarray) -> np.ndarray:
@@ -48,12 +54,19 @@ def _transform(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 
 class _Cloud:
-    """Points with a KD-tree (None when too few points to match against)."""
+    """Points to match against (`usable`: at least k of them), with a KD-tree for the numpy path."""
 
     def __init__(self, points: np.ndarray, k: int) -> None:
-        self.points = points
-        # Unbalanced trees build twice as fast, and each map tree lives for one scan only.
-        self.tree = cKDTree(points, balanced_tree=False, compact_nodes=False) if len(points) >= k else None
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self.usable = len(points) >= k
+        self._tree: cKDTree | None = None
+
+    @property
+    def tree(self) -> cKDTree:
+        if self._tree is None:
+            # Unbalanced trees build twice as fast, and each map tree lives for one scan only.
+            self._tree = cKDTree(self.points, balanced_tree=False, compact_nodes=False)
+        return self._tree
 
 
 @dataclass
@@ -71,11 +84,41 @@ class _Rows:
 
 
 def _neighbourhoods(cloud: _Cloud, queries: np.ndarray, k: int, max_dist: float):
-    if cloud.tree is None or len(queries) == 0:
+    """The queries with k neighbours within max_dist, and those neighbours (nearest first)."""
+    if not cloud.usable or len(queries) == 0:
         return np.zeros(0, np.int64), np.zeros((0, k, 3))
-    dist, idx = cloud.tree.query(queries, k=k, distance_upper_bound=max_dist)
-    ok = np.flatnonzero(np.isfinite(dist[:, -1]))
+    if COMPILED:
+        idx, found = knn_within(cloud.points, queries, k, max_dist)
+        ok = np.flatnonzero(found)
+    else:
+        dist, idx = cloud.tree.query(queries, k=k, distance_upper_bound=max_dist)
+        ok = np.flatnonzero(np.isfinite(dist[:, -1]))
     return ok, cloud.points[idx[ok]]
+
+
+def _plane_fits(nb: np.ndarray, plane_tolerance: float, planarity: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which (M, k, 3) neighbourhoods are planar, their normals and centroids."""
+    if COMPILED:
+        return loam_kernels.fit_planes(nb, plane_tolerance, planarity)
+    c, centred, cov = covariances(nb)
+    vals = eigvalsh3(cov)
+    n = eigvec3(cov, vals[:, 0])
+    thick = np.abs(np.einsum("mki,mi->mk", centred, n)).max(axis=1)
+    return (thick < plane_tolerance) & (vals[:, 0] < planarity * vals[:, 1]), n, c
+
+
+def _line_fits(nb: np.ndarray, line_ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Which (M, k, 3) neighbourhoods are linear, two unit directions perpendicular to each line
+    (rows of the linear ones only) and the centroids."""
+    if COMPILED:
+        good, e1, e2, c = loam_kernels.fit_lines(nb, line_ratio)
+        return good, e1[good], e2[good], c
+    c, _, cov = covariances(nb)
+    vals = eigvalsh3(cov)
+    good = vals[:, 2] > line_ratio * np.maximum(vals[:, 1], 1e-12)
+    e1, e2 = _perpendiculars(eigvec3(cov[good], vals[good, 2]))
+    return good, e1, e2, c
 
 
 def _perpendiculars(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -101,18 +144,11 @@ class _Matcher:
         parts = []
         ok, nb = _neighbourhoods(target.planes, _transform(T, planes), self.k, max_dist)
         if len(ok):
-            c, centred, cov = covariances(nb)
-            vals = eigvalsh3(cov)
-            n = eigvec3(cov, vals[:, 0])
-            thick = np.abs(np.einsum("mki,mi->mk", centred, n)).max(axis=1)
-            good = (thick < self.plane_tolerance) & (vals[:, 0] < self.planarity * vals[:, 1])
+            good, n, c = _plane_fits(nb, self.plane_tolerance, self.planarity)
             parts.append((planes[ok[good]], n[good], c[good], True))
         ok, nb = _neighbourhoods(target.edges, _transform(T, edges), self.k, max_dist)
         if len(ok):
-            c, _, cov = covariances(nb)
-            vals = eigvalsh3(cov)
-            good = vals[:, 2] > self.line_ratio * np.maximum(vals[:, 1], 1e-12)
-            e1, e2 = _perpendiculars(eigvec3(cov[good], vals[good, 2]))
+            good, e1, e2, c = _line_fits(nb, self.line_ratio)
             p = edges[ok[good]]
             parts.append((np.vstack([p, p]), np.vstack([e1, e2]), np.vstack([c[good], c[good]]), False))
         if not parts:

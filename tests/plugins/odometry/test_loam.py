@@ -8,6 +8,7 @@ import pytest
 from lcr_core import se3
 from lcr_core.types import Scan
 from plugins.odometry.features import sweep_time
+from plugins.odometry import loam
 from plugins.odometry.loam import ALoamOdometry, FLoamOdometry
 from tests.plugins.odometry.scenes import furnished_street
 from tests.synthetic import pose_xy_yaw, scan_at
@@ -56,7 +57,7 @@ def test_aloam_scan_to_scan_step_runs_and_agrees_with_floam():
     scans = [scan_at(scene, T, beams=32, azimuths=900, noise=0.02, seed=i) for i, T in enumerate(truth)]
     a = ALoamOdometry()
     assert _errors(a, truth, scans) < 0.2
-    assert a.previous is not None and a.previous.planes.tree is not None
+    assert a.previous is not None and a.previous.planes.usable
 
 
 @pytest.mark.parametrize("cls", [ALoamOdometry, FLoamOdometry])
@@ -115,3 +116,37 @@ def test_features_prepared_ahead_give_the_same_poses(cls, fast_drive):
         b = ahead.register_frame(scan, prepared=ahead.prepare(scan))
         assert np.array_equal(a.pose, b.pose) and a.min_eigenvalue == b.min_eigenvalue
     assert ahead.prepare(Scan(points=np.full((20, 3), np.nan))) is None
+
+
+@pytest.mark.skipif(not loam.COMPILED, reason="numba is not installed: only the numpy path exists")
+def test_compiled_matcher_gives_the_numpy_paths_rows(monkeypatch, fast_drive):
+    """The compiled neighbour search and fits against the KD-tree + numpy path, on real scene
+    matches: the same matched points (the same neighbours, the same line / plane decisions) and
+    normals, centroids equal to rounding (the trigonometric eigenvalues may differ in the last bit)."""
+    _, scans = fast_drive
+    odom = ALoamOdometry()
+    odom.register_frame(scans[0])
+    feats = odom.prepare(scans[1])
+    T = se3.make(translation=(1.3, 0.1, 0.0))  # a prediction 20 cm off: matches at every radius
+    for max_dist in (1.5, 3.0):
+        rows = {}
+        for compiled in (True, False):
+            monkeypatch.setattr(loam, "COMPILED", compiled)
+            rows[compiled] = odom.matcher.rows(T, feats.edges, feats.planes, odom.map.target, max_dist)
+        fast, slow = rows[True], rows[False]
+        assert len(slow.points) > 500 and slow.plane.sum() > 100 and (~slow.plane).sum() > 20
+        assert np.array_equal(fast.plane, slow.plane) and np.array_equal(fast.points, slow.points)
+        np.testing.assert_allclose(fast.anchors, slow.anchors, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.normals, slow.normals, rtol=0, atol=1e-6)
+
+
+@pytest.mark.skipif(not loam.COMPILED, reason="numba is not installed: only the numpy path exists")
+def test_compiled_odometry_follows_the_numpy_path(monkeypatch, fast_drive):
+    _, scans = fast_drive
+    poses = {}
+    for compiled in (True, False):
+        monkeypatch.setattr(loam, "COMPILED", compiled)
+        odom = ALoamOdometry()
+        poses[compiled] = [odom.register_frame(s).pose for s in scans[:5]]
+    for a, b in zip(poses[True], poses[False]):
+        assert np.abs(a - b).max() < 1e-6
