@@ -2,8 +2,9 @@
 
 Everything is vectorised over the whole scan: points are sorted by (ring, azimuth) once, and the
 curvature of a point uses its `half_window` neighbours on each side along its ring. A 64 x 2048 scan
-(120k points) costs about 20 ms: rows are gathered with np.take (3x faster than fancy indexing on
-(N, 3) arrays) and once, after every filter, and no trigonometry runs on the full scan but one arcsin.
+(118k points) costs 36-42 ms on the 2-core machine (session 13; the (ring, azimuth) sort alone ~9 ms):
+rows are gathered with np.take (3x faster than fancy indexing on (N, 3) arrays) and once, after every
+filter, and no trigonometry runs on the full scan but one arcsin.
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
 """LOAM-style front-ends: `aloam` (scan-to-scan, then scan-to-map) and `floam` (scan-to-map with a
-two-stage distortion correction), written with numpy and scipy's cKDTree.
+two-stage distortion correction), written with numpy; the matcher's neighbour search and line /
+plane fits run compiled (lcr_core/nn/grid_knn.py, loam_kernels.py) when Numba is there, else with
+scipy's cKDTree and numpy (`COMPILED`).
 
 Both minimise point-to-line (edge) and point-to-plane (planar) distances by Gauss-Newton with a
 Cauchy-like weight (two steps per association, coarse-to-fine matching radius). An edge match
