@@ -28,7 +28,9 @@ from scipy.spatial import cKDTree
 from lcr_core import se3
 from lcr_core.errors import ConfigError
 from lcr_core.geometry.voxel import voxel_downsample
+from lcr_core.nn.grid_knn import knn_within, radius_knn
 from lcr_core.types import OdometryResult, Scan
+from plugins.odometry import loam_kernels
 from plugins.odometry.degeneracy import (
     Degeneracy,
     assess,
@@ -36,8 +38,6 @@ from plugins.odometry.degeneracy import (
     translational_eigen,
     weak_prior,
 )
-from lcr_core.nn.grid_knn import knn_within, radius_knn
-from plugins.odometry import loam_kernels
 from plugins.odometry.features import Features, extract_features
 from plugins.odometry.linalg3 import covariances, eigvalsh3, eigvec3
 

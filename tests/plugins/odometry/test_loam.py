@@ -7,8 +7,8 @@ import pytest
 
 from lcr_core import se3
 from lcr_core.types import Scan
-from plugins.odometry.features import sweep_time
 from plugins.odometry import loam
+from plugins.odometry.features import sweep_time
 from plugins.odometry.loam import ALoamOdometry, FLoamOdometry
 from tests.plugins.odometry.scenes import furnished_street
 from tests.synthetic import pose_xy_yaw, scan_at
