@@ -58,14 +58,13 @@ def _eigenvalues(cov: np.ndarray, vals: np.ndarray) -> None:
     vals[2] = largest
 
 
-def _eigenvector(cov: np.ndarray, lam: float, out: np.ndarray) -> None:
-    """Unit null direction of cov - lam I: its rows' longest cross product (linalg3.eigvec3)."""
-    r = np.empty((3, 3))
+def _eigenvector(cov: np.ndarray, lam: float, out: np.ndarray, r: np.ndarray, cands: np.ndarray) -> None:
+    """Unit null direction of cov - lam I: its rows' longest cross product (linalg3.eigvec3); r and
+    cands are (3, 3) scratch arrays."""
     for a in range(3):
         for b in range(3):
             r[a, b] = cov[a, b] - lam if a == b else cov[a, b]
     best, best_sq = 0, -1.0
-    cands = np.empty((3, 3))
     for t in range(3):  # rows (0, 1), (0, 2), (1, 2)
         u, v = (0, 0, 1)[t], (1, 2, 2)[t]
         cands[t, 0] = r[u, 1] * r[v, 2] - r[u, 2] * r[v, 1]
@@ -88,12 +87,12 @@ def _fit_planes(nb: np.ndarray, plane_tolerance: float, planarity: float):
     normals = np.empty((n_m, 3))
     centroids = np.empty((n_m, 3))
     centred = np.empty((k, 3))
-    cov = np.empty((3, 3))
+    cov, r, cands = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     vals = np.empty(3)
     for m in range(n_m):
         _moments(nb, m, centroids[m], centred, cov)
         _eigenvalues(cov, vals)
-        _eigenvector(cov, vals[0], normals[m])
+        _eigenvector(cov, vals[0], normals[m], r, cands)
         thick = 0.0
         for j in range(k):
             t = abs((centred[j, 0] * normals[m, 0] + centred[j, 1] * normals[m, 1]) + centred[j, 2] * normals[m, 2])
@@ -111,7 +110,7 @@ def _fit_lines(nb: np.ndarray, line_ratio: float):
     e2 = np.zeros((n_m, 3))
     centroids = np.empty((n_m, 3))
     centred = np.empty((k, 3))
-    cov = np.empty((3, 3))
+    cov, r, cands = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     vals = np.empty(3)
     line = np.empty(3)
     for m in range(n_m):
@@ -120,17 +119,16 @@ def _fit_lines(nb: np.ndarray, line_ratio: float):
         good[m] = vals[2] > line_ratio * max(vals[1], 1e-12)
         if not good[m]:
             continue
-        _eigenvector(cov, vals[2], line)
+        _eigenvector(cov, vals[2], line, r, cands)
         h = 0  # the axis of the smallest |component| (the first of equals, as argmin)
         for d in range(1, 3):
             if abs(line[d]) < abs(line[h]):
                 h = d
         # e1 = line x unit(h), normalised; e2 = line x e1
-        helper = np.zeros(3)
-        helper[h] = 1.0
-        x = line[1] * helper[2] - line[2] * helper[1]
-        y = line[2] * helper[0] - line[0] * helper[2]
-        z = line[0] * helper[1] - line[1] * helper[0]
+        hx, hy, hz = (1.0 if h == 0 else 0.0), (1.0 if h == 1 else 0.0), (1.0 if h == 2 else 0.0)
+        x = line[1] * hz - line[2] * hy
+        y = line[2] * hx - line[0] * hz
+        z = line[0] * hy - line[1] * hx
         norm = math.sqrt(x * x + (y * y + z * z))
         e1[m, 0], e1[m, 1], e1[m, 2] = x / norm, y / norm, z / norm
         e2[m, 0] = line[1] * e1[m, 2] - line[2] * e1[m, 1]
