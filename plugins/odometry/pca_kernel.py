@@ -1,6 +1,7 @@
 """Neighbourhood PCA normals and point-to-plane moments as compiled loops (Numba).
 
-The same closed-form 3x3 eigen-solution as linalg3, one neighbourhood at a time: kiss_icp's
+The same closed-form 3x3 eigen-solution as linalg3 (`sym3_eigenvalues`, `sym3_null_direction`, also
+used by loam_kernels.py), one neighbourhood at a time: kiss_icp's
 degeneracy measure runs it on ~1000 neighbourhoods of 7 points per scan, where numpy's per-call
 overhead on (M, 7, 3) arrays cost ~0.9 ms and this costs ~0.1 ms (bench_odometry: the plugin's
 overhead over kiss-icp itself is what issue 8 bounds). `row_moments` sums J^T J of the rows in one
@@ -13,6 +14,40 @@ import math
 
 import numba
 import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def sym3_eigenvalues(a, b, c, d, e, f):  # pragma: no cover - compiled
+    """Ascending eigenvalues of the symmetric [[a, d, f], [d, b, e], [f, e, c]] (linalg3.eigvalsh3's
+    trigonometric solution, operation by operation)."""
+    q = (a + b + c) / 3.0
+    p2 = ((a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2.0 * (d * d + e * e + f * f)) / 6.0
+    pp = math.sqrt(max(p2, 1e-300))
+    A, B, C, D, E, F = (a - q) / pp, (b - q) / pp, (c - q) / pp, d / pp, e / pp, f / pp
+    half_det = (A * (B * C - E * E) - D * (D * C - E * F) + F * (D * E - B * F)) / 2.0
+    phi = math.acos(min(max(half_det, -1.0), 1.0)) / 3.0
+    largest = q + 2.0 * pp * math.cos(phi)
+    smallest = q + 2.0 * pp * math.cos(phi + 2.0 * math.pi / 3.0)
+    return smallest, 3.0 * q - smallest - largest, largest
+
+
+@numba.njit(cache=True, nogil=True)
+def sym3_null_direction(a, b, c, d, e, f, lam):  # pragma: no cover - compiled
+    """Unit null direction of that matrix minus lam I: the longest cross product of two of its rows
+    (linalg3.eigvec3; the first of equal lengths)."""
+    r0 = (a - lam, d, f)
+    r1 = (d, b - lam, e)
+    r2 = (f, e, c - lam)
+    best, bx, by, bz = -1.0, 0.0, 0.0, 0.0
+    for u, v in ((r0, r1), (r0, r2), (r1, r2)):
+        x = u[1] * v[2] - u[2] * v[1]
+        y = u[2] * v[0] - u[0] * v[2]
+        z = u[0] * v[1] - u[1] * v[0]
+        sq = x * x + y * y + z * z
+        if sq > best:
+            best, bx, by, bz = sq, x, y, z
+    norm = math.sqrt(max(best, 1e-300))
+    return bx / norm, by / norm, bz / norm
 
 
 @numba.njit(cache=True, nogil=True)
@@ -36,29 +71,8 @@ def _normal(cloud, row, planarity, min_spread_sq, out):  # pragma: no cover - co
         e += y * z
         f += x * z
     a, b, c, d, e, f = a / k, b / k, c / k, d / k, e / k, f / k
-    q = (a + b + c) / 3.0
-    p2 = ((a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2.0 * (d * d + e * e + f * f)) / 6.0
-    pp = math.sqrt(max(p2, 1e-300))
-    A, B, C, D, E, F = (a - q) / pp, (b - q) / pp, (c - q) / pp, d / pp, e / pp, f / pp
-    half_det = (A * (B * C - E * E) - D * (D * C - E * F) + F * (D * E - B * F)) / 2.0
-    phi = math.acos(min(max(half_det, -1.0), 1.0)) / 3.0
-    largest = q + 2.0 * pp * math.cos(phi)
-    smallest = q + 2.0 * pp * math.cos(phi + 2.0 * math.pi / 3.0)
-    middle = 3.0 * q - smallest - largest
-    # Null direction of C - smallest I: the longest cross product of two of its rows.
-    r0 = (a - smallest, d, f)
-    r1 = (d, b - smallest, e)
-    r2 = (f, e, c - smallest)
-    best, bx, by, bz = -1.0, 0.0, 0.0, 0.0
-    for u, v in ((r0, r1), (r0, r2), (r1, r2)):
-        x = u[1] * v[2] - u[2] * v[1]
-        y = u[2] * v[0] - u[0] * v[2]
-        z = u[0] * v[1] - u[1] * v[0]
-        sq = x * x + y * y + z * z
-        if sq > best:
-            best, bx, by, bz = sq, x, y, z
-    norm = math.sqrt(max(best, 1e-300))
-    out[0], out[1], out[2] = bx / norm, by / norm, bz / norm
+    smallest, middle, largest = sym3_eigenvalues(a, b, c, d, e, f)
+    out[0], out[1], out[2] = sym3_null_direction(a, b, c, d, e, f, smallest)
     return smallest < planarity * middle and middle > min_spread_sq * largest
 
 
