@@ -3,7 +3,10 @@ retrieval-mode descriptor time vs. registration-mode time per scan.
 
 Run: .venv/bin/python benchmarks/bench_lcrnet.py [--config small] [--repeats 3]
 Uses two real KITTI scans from ../shared/data/kitti00_loops when present (0.3 m voxels, 14.5-17.9k
-points), else a dense synthetic street pair. Weights are random: this measures cost, not accuracy.
+points), else a dense synthetic street pair. Weights: the shipped checkpoint (weights/lcrnet_sim.pt) when
+its config is the one benchmarked, else random. The cost depends on them: on the KITTI pair the trained
+small model matches 106 nodes into 2100 dense correspondences, random weights 57 nodes into 46 (session
+15). The paper-size row has no trained weights; it is random.
 
 The per-keyframe stage (pyramid + KPEncoder) is also timed on the paths before issue 8's compiled
 kernels (`kpconv_kernels.disabled()`: torch grid subsampling, scipy KD-tree neighbours, KPConv in
@@ -43,6 +46,7 @@ from lcr_core.lcrnet.preprocess import Pyramid, calibrate_neighbor_limits, level
 from lcr_core.nn import grid_search, kpconv_kernels  # noqa: E402
 
 KITTI = ROOT.parent / "shared" / "data" / "kitti00_loops"
+WEIGHTS = ROOT / "weights" / "lcrnet_sim.pt"
 
 
 def _pair() -> tuple[str, np.ndarray, np.ndarray]:
@@ -171,17 +175,33 @@ def numba_first_call() -> dict:
 
 
 @torch.no_grad()
-def mode_ratio_rounds(model: LCRNet, pa: Pyramid, pb: Pyramid, rounds: int) -> list[float]:
+def mode_ratio_rounds(model: LCRNet, pa: Pyramid, pb: Pyramid, rounds: int, sync=lambda: None) -> list[float]:
     """Paired rounds, each a retrieval then a pair from scratch (encoder, decoder, matching, solver
-    for both scans), so the load of the moment (this host's neighbours) hits both sides alike."""
+    for both scans), so the load of the moment (this host's neighbours) hits both sides alike.
+    `sync` waits for queued accelerator work before each clock reading (torch.cuda.synchronize)."""
     ratios = []
     for _ in range(rounds):
+        sync()
         t0 = time.perf_counter()
         model.describe(pa)
+        sync()
         t1 = time.perf_counter()
         model.match(model.encode(pa), model.encode(pb))
+        sync()
         ratios.append((time.perf_counter() - t1) / (t1 - t0))
     return ratios
+
+
+def benchmarked_model(cfg: ModelConfig, weights: Path | None = WEIGHTS) -> tuple[LCRNet, str]:
+    """The shipped checkpoint's model when its config is `cfg`, else random weights (seed 0)."""
+    if weights is not None and weights.is_file():
+        from lcr_core.lcrnet import checkpoint
+
+        if not checkpoint.config_mismatch(checkpoint.read(weights)["config"], cfg):
+            return checkpoint.load(weights).eval(), str(weights.relative_to(ROOT) if weights.is_relative_to(ROOT)
+                                                        else weights)
+    torch.manual_seed(0)
+    return LCRNet(cfg).eval(), "random (seed 0)"
 
 
 @torch.no_grad()
@@ -202,10 +222,9 @@ def run(config: str = "small", repeats: int = 3, threads: int | None = None, cal
     if threads:
         torch.set_num_threads(threads)
     cfg = load_config(config)
-    torch.manual_seed(0)
-    model = LCRNet(cfg).eval()
+    model, weights = benchmarked_model(cfg)
     source, a, b = _pair()
-    result: dict = {"config": config, "data": source, "threads": torch.get_num_threads(),
+    result: dict = {"config": config, "weights": weights, "data": source, "threads": torch.get_num_threads(),
                     "parameters": sum(p.numel() for p in model.parameters())}
     result["parameters_per_block"] = {name: sum(p.numel() for p in m.parameters())
                                       for name, m in model.named_children()}

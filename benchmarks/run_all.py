@@ -144,7 +144,7 @@ TARGETS = [
     Target("LCR-Net retrieval mode per scan (plugins)",
            lambda r: _get(r, "bench_lcrnet_plugins", "retrieval_mode_ms_per_scan"), "reported (paper: 50 ms, GPU)",
            None, "ms"),
-    Target("LCR-Net one pair from scratch / retrieval per scan (model, 1 torch thread)",
+    Target("LCR-Net one pair from scratch / retrieval per scan (model, shipped weights, 1 torch thread)",
            lambda r: _get(r, "bench_lcrnet", "pair_from_scratch_vs_retrieval_ratio"), ">= 6x (median of paired rounds)",
            lambda v: v >= 6.0, "x"),
     Target("the same at the paper's sizes (configs/model/full.yaml, random weights)",
