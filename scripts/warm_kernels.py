@@ -15,7 +15,7 @@ sys.path.insert(0, str(ROOT))
 
 def main() -> None:
     start = time.perf_counter()
-    from plugins.odometry.degeneracy import assess, normals_from_cloud
+    from plugins.odometry.degeneracy import assess, normals_from_cloud, plane_degeneracy
     from tests.synthetic import pose_xy_yaw, scan_at, street_scene
 
     scene = street_scene(seed=0)
@@ -24,6 +24,7 @@ def main() -> None:
     queries = a.points[::50].astype(np.float64)
     normals, ok = normals_from_cloud(a.points.astype(np.float64), queries, k=7, radius=3.0)
     assess(queries[ok], normals[ok], 0.05)
+    plane_degeneracy(a.points.astype(np.float64), queries, 0.05, k=7, radius=3.0)  # kiss_icp's measure
     from plugins.odometry.loam import ALoamOdometry  # its matcher, curvature and voxel kernels
 
     loam = ALoamOdometry()

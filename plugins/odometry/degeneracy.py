@@ -15,7 +15,7 @@ import numpy as np
 
 from lcr_core.nn.grid_knn import knn_within
 from plugins.odometry.linalg3 import covariances, eigvalsh3, eigvec3
-from plugins.odometry.pca_kernel import pca_normals_at, row_moments
+from plugins.odometry.pca_kernel import pca_normals_at, plane_row_moments, row_moments
 
 
 @dataclass(frozen=True)
@@ -132,3 +132,29 @@ def normals_from_cloud(
         normals[close] = n
         valid[close] = ok
     return normals, valid
+
+
+def plane_degeneracy(
+    cloud: np.ndarray,
+    queries: np.ndarray,
+    threshold: float,
+    k: int = 10,
+    radius: float = 2.0,
+    planarity: float = 0.1,
+    min_rows: int = 30,
+) -> Degeneracy:
+    """assess() of the rows at `queries` whose normals_from_cloud normal is valid, the same numbers,
+    with the normals, the selection and the moments in one compiled pass (kiss_icp's measure, once a
+    scan: 0.43 -> 0.33 ms on 524 queries, a third of what the plugin adds to kiss-icp itself)."""
+    if len(cloud) < k or len(queries) == 0:
+        return assess(np.zeros((0, 3)), np.zeros((0, 3)), threshold, min_rows=min_rows)
+    cloud = np.ascontiguousarray(cloud, dtype=np.float64)
+    queries = np.ascontiguousarray(queries, dtype=np.float64)
+    idx, _ = knn_within(cloud, queries, k, radius)
+    jtj, nn, count = plane_row_moments(cloud, queries, idx, planarity, 0.05)
+    if count == 0:
+        return assess(np.zeros((0, 3)), np.zeros((0, 3)), threshold, min_rows=min_rows)
+    lam, axis = _smallest_eigen(nn / count)
+    if count < min_rows:
+        lam = 0.0
+    return Degeneracy(lam, axis, bool(lam < threshold), jtj / count, count)

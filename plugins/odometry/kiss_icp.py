@@ -20,7 +20,7 @@ import numpy as np
 
 from lcr_core.errors import ConfigError
 from lcr_core.types import OdometryResult, Scan
-from plugins.odometry.degeneracy import assess, information_matrix, normals_from_cloud, weak_prior
+from plugins.odometry.degeneracy import information_matrix, plane_degeneracy, weak_prior
 from plugins.odometry.features import sweep_time
 
 _SECTIONS = ("data", "mapping", "registration", "adaptive_threshold")
@@ -140,9 +140,10 @@ class KissICPOdometry:
         return times
 
     def register_frame(self, scan: Scan) -> OdometryResult:
-        pts = np.asarray(scan.points, dtype=np.float64)
-        if not np.isfinite(pts).all():  # the whole-array test is 20x cheaper than the per-row one
-            pts = pts[np.isfinite(pts).all(axis=1)]
+        raw = np.asarray(scan.points)
+        # the whole-array test is 20x cheaper than the per-row one, and twice as cheap on float32 input
+        finite = None if np.isfinite(raw).all() else np.isfinite(raw).all(axis=1)
+        pts = np.asarray(raw if finite is None else raw[finite], dtype=np.float64)
         if len(pts) < self.min_points:
             return self._coast()
         _, source = self.kiss.register_frame(pts, self._timestamps(pts))
@@ -163,9 +164,8 @@ class KissICPOdometry:
         apart, the same degenerate frames as normals from dense 0.5-voxel frames (96 % agreement
         on sim-tunnel-00, 97 % on sim-demo); 10 neighbours flagged open streets."""
         stride = max(1, -(-len(source) // self.rows))
-        queries = source[::stride]
-        normals, ok = normals_from_cloud(source, queries, k=self.k, radius=3.0 * self.voxel, planarity=0.2)
-        return assess(queries[ok], normals[ok], self.threshold)
+        return plane_degeneracy(source, source[::stride], self.threshold, k=self.k, radius=3.0 * self.voxel,
+                                planarity=0.2)
 
     def _coast(self) -> OdometryResult:
         """No usable points: take kiss-icp's prediction and keep its model moving."""

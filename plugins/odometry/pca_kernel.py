@@ -89,6 +89,34 @@ def pca_normals_at(cloud, idx, planarity, min_spread):  # pragma: no cover - com
 
 
 @numba.njit(cache=True, nogil=True)
+def _add_row(jtj, nn, row, p, n, plane):  # pragma: no cover - compiled
+    """Add the row [p x n, n] to J^T J's upper triangle (and to sum(n n^T)'s where `plane`)."""
+    px, py, pz = p[0], p[1], p[2]
+    nx, ny, nz = n[0], n[1], n[2]
+    row[0] = py * nz - pz * ny
+    row[1] = pz * nx - px * nz
+    row[2] = px * ny - py * nx
+    row[3], row[4], row[5] = nx, ny, nz
+    for a in range(6):
+        for b in range(a, 6):
+            jtj[a, b] += row[a] * row[b]
+    if plane:
+        for a in range(3):
+            for b in range(a, 3):
+                nn[a, b] += row[3 + a] * row[3 + b]
+
+
+@numba.njit(cache=True, nogil=True)
+def _mirror(jtj, nn):  # pragma: no cover - compiled
+    for a in range(6):
+        for b in range(a):
+            jtj[a, b] = jtj[b, a]
+    for a in range(3):
+        for b in range(a):
+            nn[a, b] = nn[b, a]
+
+
+@numba.njit(cache=True, nogil=True)
 def row_moments(points, normals, plane_rows):  # pragma: no cover - compiled
     """J^T J (6, 6) of the point-to-plane rows [p x n, n] and sum(n n^T) (3, 3) of the rows where
     `plane_rows` is set (not divided by any count)."""
@@ -96,23 +124,27 @@ def row_moments(points, normals, plane_rows):  # pragma: no cover - compiled
     nn = np.zeros((3, 3))
     row = np.empty(6)
     for i in range(points.shape[0]):
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
-        row[0] = py * nz - pz * ny
-        row[1] = pz * nx - px * nz
-        row[2] = px * ny - py * nx
-        row[3], row[4], row[5] = nx, ny, nz
-        for a in range(6):
-            for b in range(a, 6):
-                jtj[a, b] += row[a] * row[b]
-        if plane_rows[i]:
-            for a in range(3):
-                for b in range(a, 3):
-                    nn[a, b] += row[3 + a] * row[3 + b]
-    for a in range(6):
-        for b in range(a):
-            jtj[a, b] = jtj[b, a]
-    for a in range(3):
-        for b in range(a):
-            nn[a, b] = nn[b, a]
+        _add_row(jtj, nn, row, points[i], normals[i], plane_rows[i])
+    _mirror(jtj, nn)
     return jtj, nn
+
+
+@numba.njit(cache=True, nogil=True)
+def plane_row_moments(cloud, queries, idx, planarity, min_spread):  # pragma: no cover - compiled
+    """row_moments of the planar neighbourhoods among cloud[idx[m]] (idx (M, k) padded with
+    len(cloud): a padded row is left out), each row at queries[m] with its PCA normal, and how many
+    rows that is: pca_normals_at, the selection and row_moments in one pass, the same numbers."""
+    n_cloud, k = cloud.shape[0], idx.shape[1]
+    jtj = np.zeros((6, 6))
+    nn = np.zeros((3, 3))
+    row = np.empty(6)
+    normal = np.empty(3)
+    count = 0
+    for i in range(queries.shape[0]):
+        if k == 0 or idx[i, k - 1] >= n_cloud or not _normal(cloud, idx[i], planarity, min_spread * min_spread,
+                                                             normal):
+            continue
+        _add_row(jtj, nn, row, queries[i], normal, True)
+        count += 1
+    _mirror(jtj, nn)
+    return jtj, nn, count

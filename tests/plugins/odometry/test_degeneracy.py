@@ -169,3 +169,24 @@ def test_compiled_neighbours_equal_the_kd_tree(spread):
     np.testing.assert_array_equal(full, np.isfinite(dist[:, -1]))
     np.testing.assert_array_equal(idx[full], expected[full])
     assert 0.2 < full.mean() < 0.9
+
+
+@pytest.mark.parametrize("case", ["street", "tunnel", "few", "empty"])
+def test_fused_plane_degeneracy_equals_normals_then_assess(case, street_scans, tunnel_scans):
+    """kiss_icp's one-pass measure gives assess(normals_from_cloud(...)) bit for bit."""
+    from plugins.odometry.degeneracy import normals_from_cloud, plane_degeneracy
+
+    rng = np.random.default_rng(6)
+    cloud = {"street": lambda: street_scans[3].points[::40], "tunnel": lambda: tunnel_scans[2].points[::40],
+             "few": lambda: rng.uniform(-5, 5, (40, 3)) * [1.0, 1.0, 0.01], "empty": lambda: np.zeros((0, 3))}[case]()
+    cloud = np.asarray(cloud, dtype=np.float64)
+    queries = cloud[::2]
+    normals, ok = normals_from_cloud(cloud, queries, k=7, radius=3.0, planarity=0.2)
+    expected = assess(queries[ok], normals[ok], 0.05)
+    got = plane_degeneracy(cloud, queries, 0.05, k=7, radius=3.0, planarity=0.2)
+    assert got.count == expected.count and got.degenerate == expected.degenerate
+    assert got.min_eigenvalue == expected.min_eigenvalue
+    np.testing.assert_array_equal(got.jtj, expected.jtj)
+    np.testing.assert_array_equal(got.weak_axis_body, expected.weak_axis_body)
+    if case in ("street", "tunnel"):
+        assert 30 <= got.count < len(queries)  # planar and non-planar neighbourhoods both met
