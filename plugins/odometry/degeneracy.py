@@ -145,7 +145,7 @@ def plane_degeneracy(
 ) -> Degeneracy:
     """assess() of the rows at `queries` whose normals_from_cloud normal is valid, the same numbers,
     with the normals, the selection and the moments in one compiled pass (kiss_icp's measure, once a
-    scan: 0.43 -> 0.33 ms on 524 queries, a third of what the plugin adds to kiss-icp itself)."""
+    scan: 0.43 -> 0.33 ms on 524 queries, the largest part of what the plugin adds to kiss-icp)."""
     if len(cloud) < k or len(queries) == 0:
         return assess(np.zeros((0, 3)), np.zeros((0, 3)), threshold, min_rows=min_rows)
     cloud = np.ascontiguousarray(cloud, dtype=np.float64)

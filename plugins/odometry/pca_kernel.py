@@ -88,11 +88,9 @@ def pca_normals_at(cloud, idx, planarity, min_spread):  # pragma: no cover - com
 
 
 
-@numba.njit(cache=True, nogil=True)
-def _add_row(jtj, nn, row, p, n, plane):  # pragma: no cover - compiled
+@numba.njit(cache=True, nogil=True, inline="always")  # inlined: a call per row cost 2.4x row_moments' time
+def _add_row(jtj, nn, row, px, py, pz, nx, ny, nz, plane):  # pragma: no cover - compiled
     """Add the row [p x n, n] to J^T J's upper triangle (and to sum(n n^T)'s where `plane`)."""
-    px, py, pz = p[0], p[1], p[2]
-    nx, ny, nz = n[0], n[1], n[2]
     row[0] = py * nz - pz * ny
     row[1] = pz * nx - px * nz
     row[2] = px * ny - py * nx
@@ -106,7 +104,7 @@ def _add_row(jtj, nn, row, p, n, plane):  # pragma: no cover - compiled
                 nn[a, b] += row[3 + a] * row[3 + b]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _mirror(jtj, nn):  # pragma: no cover - compiled
     for a in range(6):
         for b in range(a):
@@ -124,7 +122,8 @@ def row_moments(points, normals, plane_rows):  # pragma: no cover - compiled
     nn = np.zeros((3, 3))
     row = np.empty(6)
     for i in range(points.shape[0]):
-        _add_row(jtj, nn, row, points[i], normals[i], plane_rows[i])
+        _add_row(jtj, nn, row, points[i, 0], points[i, 1], points[i, 2], normals[i, 0], normals[i, 1],
+                 normals[i, 2], plane_rows[i])
     _mirror(jtj, nn)
     return jtj, nn
 
@@ -144,7 +143,8 @@ def plane_row_moments(cloud, queries, idx, planarity, min_spread):  # pragma: no
         if k == 0 or idx[i, k - 1] >= n_cloud or not _normal(cloud, idx[i], planarity, min_spread * min_spread,
                                                              normal):
             continue
-        _add_row(jtj, nn, row, queries[i], normal, True)
+        _add_row(jtj, nn, row, queries[i, 0], queries[i, 1], queries[i, 2], normal[0], normal[1], normal[2],
+                 True)
         count += 1
     _mirror(jtj, nn)
     return jtj, nn, count
