@@ -174,22 +174,29 @@ def numba_first_call() -> dict:
     return out
 
 
-@torch.no_grad()
-def mode_ratio_rounds(model: LCRNet, pa: Pyramid, pb: Pyramid, rounds: int, sync=lambda: None) -> list[float]:
-    """Paired rounds, each a retrieval then a pair from scratch (encoder, decoder, matching, solver
-    for both scans), so the load of the moment (this host's neighbours) hits both sides alike.
-    `sync` waits for queued accelerator work before each clock reading (torch.cuda.synchronize)."""
-    ratios = []
+def paired_rounds(retrieve, register, rounds: int, sync=lambda: None) -> list[tuple[float, float]]:
+    """(retrieval s, registration s) of paired rounds, each retrieve() then register(), so the load of
+    the moment (this host's neighbours) hits both sides alike. `sync` waits for queued accelerator
+    work before each clock reading (torch.cuda.synchronize)."""
+    times = []
     for _ in range(rounds):
         sync()
         t0 = time.perf_counter()
-        model.describe(pa)
+        retrieve()
         sync()
         t1 = time.perf_counter()
-        model.match(model.encode(pa), model.encode(pb))
+        register()
         sync()
-        ratios.append((time.perf_counter() - t1) / (t1 - t0))
-    return ratios
+        times.append((t1 - t0, time.perf_counter() - t1))
+    return times
+
+
+@torch.no_grad()
+def mode_ratio_rounds(model: LCRNet, pa: Pyramid, pb: Pyramid, rounds: int, sync=lambda: None) -> list[float]:
+    """Paired rounds' ratios: a retrieval, then a pair from scratch (encoder, decoder, matching, solver
+    for both scans)."""
+    return [pair / retrieval for retrieval, pair in paired_rounds(
+        lambda: model.describe(pa), lambda: model.match(model.encode(pa), model.encode(pb)), rounds, sync)]
 
 
 def benchmarked_model(cfg: ModelConfig, weights: Path | None = WEIGHTS) -> tuple[LCRNet, str]:

@@ -20,7 +20,6 @@ import argparse
 import json
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -43,23 +42,13 @@ def measure(model, a: np.ndarray, b: np.ndarray, device: torch.device, rounds: i
         pa, pb = model.pyramid(a), model.pyramid(b)
         bl.mode_ratio_rounds(model, pa, pb, warmup, sync)  # kernels, allocator, autotuning
         ratios = bl.mode_ratio_rounds(model, pa, pb, rounds, sync)
-        describe, pair, with_pyramids = [], [], []
-        for _ in range(rounds):
-            sync()
-            t0 = time.perf_counter()
-            model.describe(model.pyramid(a))
-            sync()
-            t1 = time.perf_counter()
-            model.match(model.encode(model.pyramid(a)), model.encode(model.pyramid(b)))
-            sync()
-            t2 = time.perf_counter()
-            describe.append(t1 - t0)
-            pair.append(t2 - t1)
-            with_pyramids.append((t2 - t1) / (t1 - t0))
+        with_pyramids = bl.paired_rounds(lambda: model.describe(model.pyramid(a)),
+                                         lambda: model.match(model.encode(model.pyramid(a)),
+                                                             model.encode(model.pyramid(b))), rounds, sync)
     return {"ratio": statistics.median(ratios), "rounds": ratios,
-            "ratio_with_pyramids": statistics.median(with_pyramids),
-            "retrieval_ms_with_pyramid": statistics.median(describe) * 1e3,
-            "pair_ms_with_pyramids": statistics.median(pair) * 1e3}
+            "ratio_with_pyramids": statistics.median(pair / retrieval for retrieval, pair in with_pyramids),
+            "retrieval_ms_with_pyramid": statistics.median(retrieval for retrieval, _ in with_pyramids) * 1e3,
+            "pair_ms_with_pyramids": statistics.median(pair for _, pair in with_pyramids) * 1e3}
 
 
 def main() -> None:

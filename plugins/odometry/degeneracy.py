@@ -59,13 +59,21 @@ def assess(
     mask = np.ones(len(normals_body), bool) if plane_rows is None else np.asarray(plane_rows, bool)
     count = int(mask.sum())
     if len(points_body) == 0:
-        return Degeneracy(0.0, np.array([1.0, 0.0, 0.0]), bool(0.0 < threshold), np.zeros((6, 6)), count)
+        return _from_moments(None, None, 0, count, threshold, min_rows)
     jtj, nn = row_moments(np.ascontiguousarray(points_body, dtype=np.float64),
                           np.ascontiguousarray(normals_body, dtype=np.float64), mask)
+    return _from_moments(jtj, nn, len(points_body), count, threshold, min_rows)
+
+
+def _from_moments(jtj: np.ndarray | None, nn: np.ndarray | None, rows: int, count: int, threshold: float,
+                  min_rows: int) -> Degeneracy:
+    """The Degeneracy of `rows` rows from row_moments' sums (J^T J, and sum(n n^T) of `count` plane rows)."""
+    if rows == 0:
+        return Degeneracy(0.0, np.array([1.0, 0.0, 0.0]), bool(0.0 < threshold), np.zeros((6, 6)), count)
     lam, axis = _smallest_eigen(nn / count) if count else (0.0, np.array([1.0, 0.0, 0.0]))
     if count < min_rows:
         lam = 0.0
-    return Degeneracy(lam, axis, bool(lam < threshold), jtj / len(points_body), count)
+    return Degeneracy(lam, axis, bool(lam < threshold), jtj / rows, count)
 
 
 def information_matrix(
@@ -147,14 +155,9 @@ def plane_degeneracy(
     with the normals, the selection and the moments in one compiled pass (kiss_icp's measure, once a
     scan: 0.43 -> 0.33 ms on 524 queries, the largest part of what the plugin adds to kiss-icp)."""
     if len(cloud) < k or len(queries) == 0:
-        return assess(np.zeros((0, 3)), np.zeros((0, 3)), threshold, min_rows=min_rows)
+        return _from_moments(None, None, 0, 0, threshold, min_rows)
     cloud = np.ascontiguousarray(cloud, dtype=np.float64)
     queries = np.ascontiguousarray(queries, dtype=np.float64)
     idx, _ = knn_within(cloud, queries, k, radius)
     jtj, nn, count = plane_row_moments(cloud, queries, idx, planarity, 0.05)
-    if count == 0:
-        return assess(np.zeros((0, 3)), np.zeros((0, 3)), threshold, min_rows=min_rows)
-    lam, axis = _smallest_eigen(nn / count)
-    if count < min_rows:
-        lam = 0.0
-    return Degeneracy(lam, axis, bool(lam < threshold), jtj / count, count)
+    return _from_moments(jtj, nn, count, count, threshold, min_rows)  # every row kept is a plane row
