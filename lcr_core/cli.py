@@ -89,7 +89,8 @@ def cmd_relocalize(args) -> int:
     from lcr_core.types import Scan
 
     points, intensity = read_scan_file(args.scan)
-    result = mapfile.relocalize(args.map, Scan(points, intensity), args.overrides, args.top_k)
+    result = mapfile.relocalize(args.map, Scan(points, intensity), args.overrides, args.top_k,
+                                 workers=args.workers, exhaustive=args.exhaustive)
     print(json.dumps(result))
     return 0 if result["localized"] else 1
 
@@ -192,6 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scan", help="a scan file (.bin, .npy, .pcd, .ply)")
     p.add_argument("overrides", nargs="*", help="keys of the map's config, e.g. loop_closing.min_score=0.5")
     p.add_argument("--top-k", type=int, default=None, help="candidates registered (default: max(top_k, 3))")
+    p.add_argument("--workers", type=int, default=1, help="candidates registered at a time (default 1)")
+    p.add_argument("--exhaustive", action="store_true", help="register every candidate (default: stop after the "
+                   "first verified one, in retrieval order)")
     p.set_defaults(func=cmd_relocalize)
     p = sub.add_parser("calibrate", help="choose rho_s and rho_r on sequences with ground truth; writes "
                        "calibration.json to output_dir")

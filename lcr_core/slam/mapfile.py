@@ -18,6 +18,7 @@ import shutil
 import tempfile
 import time
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -196,11 +197,14 @@ def load_map(directory: str | Path) -> SavedMap:
 
 
 def localize(saved: SavedMap, scan: Scan, retrieval, registration, verify, *, top_k: int = 3,
-             rho_s: float = float("inf"), initial_guess: str = "none") -> dict:
+             rho_s: float = float("inf"), initial_guess: str = "none", workers: int = 1,
+             exhaustive: bool = False) -> dict:
     """Where `scan` is in the map: the `top_k` keyframes retrieval finds closer than `rho_s` are
     registered against (their clouds, global registration as in loop closing, or Scan Context's yaw
     with initial_guess=yaw) and `verify(result)` decides, as loop closing's verification does; the
-    best verified score wins. Returns the JSON object `lcr relocalize` prints."""
+    best verified score wins. Candidates are registered in retrieval order, `workers` at a time (the
+    plugins' work releases the GIL), and the search stops after the first round that verifies one;
+    `exhaustive` registers every candidate. Returns the JSON object `lcr relocalize` prints."""
     start = time.perf_counter()
     if len(saved.descriptor_ids) == 0:
         raise DataError("the map has no descriptors (it was made without loop closing); save one from a "
@@ -208,20 +212,34 @@ def localize(saved: SavedMap, scan: Scan, retrieval, registration, verify, *, to
     for key, desc in zip(saved.descriptor_ids, saved.descriptors, strict=True):
         retrieval.add(int(key), desc)
     hits = retrieval.query(retrieval.describe(scan), k=top_k)
-    best, candidates = None, []
+    candidates, tried = [], []
     for hit in hits:
         i = saved.position(hit.key)
-        tried = {"keyframe": int(hit.key), "scan_index": int(saved.scan_index[i]), "distance": float(hit.distance)}
-        candidates.append(tried)
-        if not hit.distance < rho_s:
-            tried["reason"] = "distance"
-            continue
+        row = {"keyframe": int(hit.key), "scan_index": int(saved.scan_index[i]), "distance": float(hit.distance)}
+        candidates.append(row)
+        if hit.distance < rho_s:
+            tried.append((i, hit, row))
+        else:
+            row["reason"] = "distance"
+
+    def attempt(item):
+        i, hit, _ = item
         initial = se3.make(se3.rot_z(hit.yaw)) if initial_guess == "yaw" and hit.yaw is not None else None
         target = Scan(saved.cloud(i), timestamp=float(saved.timestamp[i]), index=int(saved.scan_index[i]))
-        result = registration.register(scan, target, initial)
-        tried.update(score=float(result.score), accepted=bool(verify(result)))
-        if tried["accepted"] and (best is None or result.score > best[1].score):
-            best = (i, result, hit)
+        return registration.register(scan, target, initial)
+
+    best, step = None, max(1, workers)
+    with ThreadPoolExecutor(step, thread_name_prefix="lcr-relocalize") as pool:
+        for first in range(0, len(tried), step):
+            batch = tried[first:first + step]
+            for (i, hit, row), result in zip(batch, pool.map(attempt, batch), strict=True):
+                row.update(score=float(result.score), accepted=bool(verify(result)))
+                if row["accepted"] and (best is None or result.score > best[1].score):
+                    best = (i, result, hit)
+            if best is not None and not exhaustive:
+                for _, _, row in tried[first + step:]:
+                    row["reason"] = "not tried: an earlier candidate was verified"
+                break
     out = {"localized": best is not None, "pose": None, "keyframe": None, "scan_index": None, "score": None,
            "distance": None, "candidates": candidates}
     if best is not None:
@@ -233,7 +251,8 @@ def localize(saved: SavedMap, scan: Scan, retrieval, registration, verify, *, to
     return out
 
 
-def relocalize(map_dir: str | Path, scan: Scan, overrides=(), top_k: int | None = None) -> dict:
+def relocalize(map_dir: str | Path, scan: Scan, overrides=(), top_k: int | None = None,
+               workers: int = 1, exhaustive: bool = False) -> dict:
     """`lcr relocalize`: load the map, build its config's loop-closing retrieval and registration
     (`overrides` as on the command line, e.g. registration=icp) and localize `scan` in it."""
     from omegaconf import OmegaConf
@@ -244,6 +263,7 @@ def relocalize(map_dir: str | Path, scan: Scan, overrides=(), top_k: int | None 
     from lcr_core.slam.settings import LoopClosingSettings, TrackingSettings
     from lcr_core.slam.tracking import clean_points
 
+    start = time.perf_counter()
     saved = load_map(map_dir)
     cfg = OmegaConf.create(saved.config)
     for override in overrides:
@@ -260,5 +280,9 @@ def relocalize(map_dir: str | Path, scan: Scan, overrides=(), top_k: int | None 
     if cleaned.scan is None:
         raise DataError(f"the scan cannot be localized: {cleaned.reason}")
     verify = LoopCloser(settings, retrieval, registration, kmap=None).verify
-    return localize(saved, cleaned.scan, retrieval, registration, verify, top_k=top_k or max(settings.top_k, 3),
-                    rho_s=settings.rho_s, initial_guess=settings.initial_guess)
+    loaded = time.perf_counter() - start
+    out = localize(saved, cleaned.scan, retrieval, registration, verify, top_k=top_k or max(settings.top_k, 3),
+                  rho_s=settings.rho_s, initial_guess=settings.initial_guess, workers=workers,
+                   exhaustive=exhaustive)
+    out["load_seconds"] = round(loaded, 4)
+    return out

@@ -102,3 +102,18 @@ def test_a_scan_of_the_second_lap_is_relocalized_in_a_map_of_the_first(tmp_path,
         err = se3.invert(gt[index]) @ pose
         assert np.linalg.norm(err[:3, 3]) < 0.3, result
         assert np.degrees(np.arccos(np.clip((np.trace(err[:3, :3]) - 1) / 2, -1, 1))) < 1.0, result
+    # The default stops at the first verified candidate in retrieval order; --exhaustive registers all
+    # of them and keeps the best score; the result does not depend on how many run at a time.
+    first = mapfile.relocalize(out / "map", dataset[230])
+    assert first["localized"]
+    tried = [c for c in first["candidates"] if "score" in c]
+    assert tried[-1]["accepted"] and not any(c["accepted"] for c in tried[:-1])
+    assert all(c["reason"].startswith("not tried") for c in first["candidates"][len(tried):])
+    serial = mapfile.relocalize(out / "map", dataset[230], exhaustive=True)
+    parallel = mapfile.relocalize(out / "map", dataset[230], exhaustive=True, workers=2)
+    assert all("score" in c or c.get("reason") == "distance" for c in serial["candidates"])
+    assert serial["score"] == max(c["score"] for c in serial["candidates"] if c.get("accepted"))
+    assert serial["score"] >= first["score"]
+    for key in ("keyframe", "score", "candidates"):
+        assert parallel[key] == serial[key]
+    np.testing.assert_allclose(parallel["pose"], serial["pose"], atol=1e-9)
