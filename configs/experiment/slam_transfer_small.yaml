@@ -16,4 +16,7 @@ axes:
     demo-64b: []
     demo-32b-blind70: [dataset.sensor=hdl32, "dataset.sensor_params={blind_sector_deg: 70.0}"]
     demo-16b: [dataset.sensor=hdl32, "dataset.sensor_params={elevations_deg: [15.0, 13.0, 11.0, 9.0, 7.0, 5.0, 3.0, 1.0, -1.0, -3.0, -5.0, -7.0, -9.0, -11.0, -13.0, -15.0]}"]
+# odometry_ape_rmse: the front-end's own chain in the same run (loop closing leaves it alone), the
+# reference of the target: loop closing APE <= 1/4 of it or <= 0.5 m
+metrics: [ape_rmse, odometry_ape_rmse, rpe_rmse, loops_accepted, loops_false, hz]
 workers: 2

@@ -24,6 +24,10 @@ DEFAULT_METRICS = {
     "slam": ["ape_rmse", "rpe_rmse", "loops_accepted", "loops_false", "hz"],
 }
 CELL_PREFIX = "cell."
+# A suite (kind: suite) runs one matrix per part, its `axes` shared by every part, and tabulates them
+# together (lcr_core/experiments/suite.py): the keys a suite has on top of a matrix's.
+SUITE = "suite"
+SUITE_DEFAULTS = {"parts": {}, "kitti": None, "targets": []}
 
 
 @dataclass
@@ -50,21 +54,28 @@ def load_matrix(matrix: str | Path, overrides=()) -> DictConfig:
     kept aside in `overrides`, for every cell)."""
     path = config_mod.resolve_config_file(matrix, "experiment")
     own = config_mod._load_yaml(path)
-    unknown = [k for k in own if k not in MATRIX_DEFAULTS]
+    suite = own.get("kind") == SUITE
+    defaults = {**MATRIX_DEFAULTS, **SUITE_DEFAULTS} if suite else MATRIX_DEFAULTS
+    unknown = [k for k in own if k not in defaults]
     if unknown:
         raise ConfigError(f"{path}: unknown matrix key(s) {', '.join(map(str, unknown))}; keys: "
-                          f"{', '.join(MATRIX_DEFAULTS)}")
-    cfg = OmegaConf.merge(OmegaConf.create(MATRIX_DEFAULTS), own)
+                          f"{', '.join(defaults)}")
+    cfg = OmegaConf.merge(OmegaConf.create(defaults), own)
     for override in overrides:
         if override.startswith(CELL_PREFIX):
             cfg.overrides.append(override[len(CELL_PREFIX):])
         else:
             config_mod.apply_override(cfg, override)
-    for key in ("kind", "base", "output_dir"):
+    for key in ("kind", "output_dir") if suite else ("kind", "base", "output_dir"):
         if not cfg.get(key):
             raise ConfigError(f"{path}: matrix needs {key!r}")
-    if cfg.kind not in DEFAULT_METRICS:
-        raise ConfigError(f"{path}: kind {cfg.kind!r}; choices: {', '.join(DEFAULT_METRICS)}")
+    if cfg.kind not in DEFAULT_METRICS and not suite:
+        raise ConfigError(f"{path}: kind {cfg.kind!r}; choices: {', '.join([*DEFAULT_METRICS, SUITE])}")
+    for name, part in (cfg.parts or {}).items() if suite else ():
+        kind = part.get("kind", name) if isinstance(part, DictConfig) else None
+        if kind not in DEFAULT_METRICS or not part.get("base"):
+            raise ConfigError(f"{path}: parts.{name} needs a 'base' eval config and a kind (its 'kind' key or "
+                              f"its name) of {', '.join(DEFAULT_METRICS)}")
     if cfg.executor not in ("local", "ray"):
         raise ConfigError(f"{path}: executor {cfg.executor!r}; choices: local, ray")
     return cfg

@@ -27,7 +27,8 @@ def _scalar_metrics(kind: str, metrics: dict) -> dict:
         configs = metrics.get("configs") or {}
         if len(configs) == 1:
             summary = next(iter(configs.values()))
-            flat.update({k: summary[k] for k in ("loops_accepted", "loops_false", "hz", "relocalizations")
+            flat.update({k: summary[k] for k in ("odometry_ape_rmse", "loops_accepted", "loops_false", "hz",
+                                                      "relocalizations")
                          if k in summary})
     return flat
 

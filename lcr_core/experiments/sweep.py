@@ -19,6 +19,10 @@ Each cell runs in output_dir/cells/<hash>/, the hash of its resolved config: a c
 metrics.json exists is not rerun (interrupted sweeps resume), and a failed cell is reported with its
 error while the others go on. A cell whose config has a `train` section is first trained with
 `lcr_core.lcrnet.train.train(cfg)`, once per distinct train + model section (output_dir/train/<hash>/).
+
+`kind: suite` instead runs one such matrix per entry of `parts` (each with its own kind, base, axes
+and overrides, plus the suite's axes and overrides) into output_dir/<part>/, and writes one table
+over all of them (lcr_core/experiments/suite.py).
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from lcr_core.experiments.matrix import (  # noqa: F401
     CELL_PREFIX,
     DEFAULT_METRICS,
     MATRIX_DEFAULTS,
+    SUITE,
     Cell,
     expand,
     load_matrix,
@@ -134,6 +139,10 @@ def run_matrix(matrix: str | Path | DictConfig, overrides=()) -> SweepResult:
     """Expand, train, evaluate and tabulate a matrix; writes results.md / results.csv /
     results.json in its output_dir."""
     m = matrix if isinstance(matrix, DictConfig) else load_matrix(matrix, overrides)
+    if m.kind == SUITE:
+        from lcr_core.experiments import suite
+
+        return suite.run_suite(m)
     out = Path(str(m.output_dir))
     out.mkdir(parents=True, exist_ok=True)
     cells = expand(m)

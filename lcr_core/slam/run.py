@@ -191,6 +191,8 @@ def save_map(cfg: DictConfig, system: SlamSystem, dataset, directory: Path) -> P
 
 
 def write_outputs(cfg: DictConfig, system: SlamSystem, dataset, out: Path, seconds: float) -> dict:
+    import numpy as np
+
     from lcr_core import trajectory as traj_eval
 
     est = system.trajectory()
@@ -237,6 +239,9 @@ def write_outputs(cfg: DictConfig, system: SlamSystem, dataset, out: Path, secon
         summary.update(ape_rmse=round(result["rmse"], 4), ape_max=round(result["max"], 4),
                        ape_rmse_unaligned=round(traj_eval.ape(gt, est, align=False)["rmse"], 4),
                        loops_false=false_loops)
+        # the front-end's own chain, before any loop or relocalization: what loop closing improves on
+        odometry = np.stack([r.odom_pose for r in system.scans])
+        summary["odometry_ape_rmse"] = round(traj_eval.ape(gt, gt[0] @ odometry, align=True)["rmse"], 4)
     degenerate = [position[kf.scan_index] for kf in system.kmap.keyframes
                   if system.scans[position[kf.scan_index]].degenerate]
     outputs.plot_trajectory(out / "trajectory.png", est, gt, errors, loops_plot, degenerate,

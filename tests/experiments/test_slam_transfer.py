@@ -58,6 +58,7 @@ def test_a_two_cell_subset_of_the_small_matrix_runs_into_its_table(tmp_path):
     for row in result.rows:
         assert row["front_end"] == "kiss_icp" and row["loop_closing"] == "sc_icp"
         assert np.isfinite(row["ape_rmse"]) and "loops_accepted" in row and row["loops_false"] == 0
+        assert row["odometry_ape_rmse"] > 0  # the target's reference, from the same run
     layout = result.markdown.split("#### Paper layout")[1]
     header = next(line for line in layout.splitlines() if line.startswith("|"))
     assert "demo-64b" in header and "demo-32b-blind70" in header

@@ -59,10 +59,18 @@ def test_outputs_follow_the_contract(sim_cache, tmp_path):
     assert len(rows) - 1 == summary["loops_candidates"]
     poses = np.loadtxt(tmp_path / "poses.txt")
     assert poses.shape == (50, 12) and np.allclose(poses[0], [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0], atol=1e-6)
-    assert summary["ape_rmse"] < 1.0
+    assert summary["ape_rmse"] < 1.0 and summary["odometry_ape_rmse"] > 0
     from evo.tools import file_interface
 
     assert file_interface.read_kitti_poses_file(str(tmp_path / "poses.txt")).num_poses == 50
+
+
+def test_odometry_ape_is_the_front_ends_chain_and_equals_ape_without_loops(sim_cache, tmp_path):
+    odometry_only = slam_run.run(_cfg("aloam", sim_cache, tmp_path / "aloam", "relocalization.enabled=false"))
+    assert odometry_only["loops_accepted"] == odometry_only["relocalizations"] == 0
+    assert odometry_only["odometry_ape_rmse"] == odometry_only["ape_rmse"] > 0
+    with_loops = slam_run.run(_cfg("aloam_sc_icp", sim_cache, tmp_path / "sc"))
+    assert with_loops["odometry_ape_rmse"] == odometry_only["ape_rmse"]  # loop closing leaves the chain alone
 
 
 class _Failing:
