@@ -20,6 +20,7 @@ Run: .venv/bin/python benchmarks/bench_long.py [--frames 4572] [--configs aloam]
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import subprocess
@@ -71,7 +72,8 @@ if "plugins.lcrnet_common" in sys.modules:
             for value in vars(entry.features).values():
                 if isinstance(value, torch.Tensor):
                     cache["tensor_mb"] += value.element_size() * value.nelement() / 2**20
-json.dump({"rc": rc, "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+usage = resource.getrusage(resource.RUSAGE_SELF)
+json.dump({"rc": rc, "maxrss_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime,
            "samples": samples, "feature_cache": cache}, open(sys.argv[1], "w"))
 sys.exit(rc)
 """
@@ -104,7 +106,11 @@ def _one(config: str, frames: int, budget: str, cache: Path, out: Path, timeout:
         return {"error": f"exit {proc.returncode}: {(proc.stderr.strip().splitlines() or ['?'])[-1]}"}
     summary = json.loads((out / "summary.json").read_text())
     child = json.loads(stats.read_text())
+    # scans per CPU-second of the whole process (every thread, imports and model loading included): a
+    # floor of the rate on an idle machine, where the second core works in parallel instead of in turn
     res = {"hz": summary["hz"], "frames": summary["frames"], "run_s": summary["seconds"],
+           "hz_per_cpu_second": round(summary["frames"] / max(child["cpu_s"], 1e-9), 2),
+           "load_average": round(os.getloadavg()[0], 2),
            "process_wall_s": round(time.perf_counter() - start, 1), "keyframes": summary["keyframes"],
            "peak_rss_mb": round(child["maxrss_mb"], 1), "mb_per_1000_keyframes": growth_per_1000(child["samples"]),
            "loops_accepted": summary["loops_accepted"], "keyframe_scans": summary.get("keyframe_scans"),
@@ -113,6 +119,9 @@ def _one(config: str, frames: int, budget: str, cache: Path, out: Path, timeout:
         res["lcrnet_feature_cache"] = child["feature_cache"]
     if "ape_rmse" in summary:
         res["ape_rmse"] = summary["ape_rmse"]
+    with open(out / "loops.csv") as fh:  # which loops entered the graph, to compare across budgets
+        rows = list(csv.DictReader(fh))
+    res["accepted_loops"] = [[int(r["query"]), int(r["match"])] for r in rows if r["accepted"] == "1"]
     return res
 
 
@@ -138,8 +147,12 @@ def run(frames: int | None = None, configs: tuple[str, ...] | None = None,
                     continue
                 out = Path(tmp) / name
                 out.mkdir()
-                result["configs"][name] = _one(config, frames, budget, cache, out, timeout)
-                shown = {k: v for k, v in result["configs"][name].items() if k != "rss_samples"}
+                res = result["configs"][name] = _one(config, frames, budget, cache, out, timeout)
+                free = result["configs"].get(f"{config}_budget_null", {})
+                if budget != "null" and "ape_rmse" in res and "ape_rmse" in free:
+                    res["ape_change_m"] = round(abs(res["ape_rmse"] - free["ape_rmse"]), 4)
+                    res["same_loops_as_unbudgeted"] = res["accepted_loops"] == free["accepted_loops"]
+                shown = {k: v for k, v in res.items() if k not in ("rss_samples", "accepted_loops")}
                 print(name, json.dumps(shown), flush=True)
     return result
 

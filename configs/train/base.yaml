@@ -8,6 +8,7 @@ threads: 1  # torch threads per process: on a shared 2-core CPU one thread is 5-
 device: auto  # auto: CUDA when present (one process per GPU under torchrun), else CPU
 amp: bf16  # mixed precision on CUDA only: bf16 | fp16 | none
 resume: false
+resume_from: null  # with resume=true and no last.pt in output_dir: continue from this training state
 init: null
 epochs: 40
 steps_per_epoch: null

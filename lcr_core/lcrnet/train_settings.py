@@ -76,6 +76,9 @@ class TrainSettings:
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     amp: str = "bf16"  # bf16 | fp16 | none; only on CUDA
     resume: bool = False
+    # with resume=true and no last.pt in output_dir: the training state to continue from (a checkpoint
+    # committed by a run on another machine); copied into output_dir first
+    resume_from: str | None = None
     init: str | None = None  # model checkpoint to start from (stage 2 starts from stage 1)
     epochs: int = 40
     steps_per_epoch: int | None = None  # None: every mined pair (or anchor) once

@@ -151,6 +151,17 @@ class Trainer(DataMixin, ProbeMixin, CheckpointMixin):
         self.log("train: epoch 0 (as initialised): " + ", ".join(f"{k} {v:.3f}" for k, v in metrics.items()
                                                                   if isinstance(v, float)))
 
+    def _adopt(self, source: Path, last: Path) -> None:
+        """Copy a training state from elsewhere (train.resume_from) to output_dir/last.pt."""
+        if not source.is_file():
+            raise ConfigError(f"train.resume_from={str(source)!r}: no such file")
+        if self.dist.main:
+            from lcr_core.io import atomic_write_bytes
+
+            atomic_write_bytes(last, source.read_bytes())
+            self.log(f"train: {last} copied from {source}")
+        _barrier(self.dist)
+
     # ---- the loop
     def fit(self) -> dict:
         s, st = self.s, self.state
@@ -161,11 +172,17 @@ class Trainer(DataMixin, ProbeMixin, CheckpointMixin):
 
                 save_config(self.resolved_config, self.out / "config.yaml")
         last = self.out / "last.pt"
+        if s.resume and s.resume_from and not last.is_file():
+            self._adopt(Path(s.resume_from), last)
         if s.resume and last.is_file():
             self.load_state(last)
             st = self.state
             self.log(f"train: resumed {last} at epoch {st.epoch + 1} (step {st.step}, "
                      f"{st.step_in_epoch} items into the epoch)")
+            if st.best_key is not None and not (self.out / "best.pt").is_file():
+                # the best model stayed with the run that chose it: the next validation chooses afresh
+                st.best_key, st.best_epoch, st.best_metrics = None, None, {}
+                self.log("train: best.pt is not in output_dir; the next validated epoch writes it")
         elif s.resume:
             self.log(f"train: resume=true but {last} does not exist: starting a new run")
         elif last.is_file():

@@ -93,12 +93,22 @@ def test_registration_learns_logs_and_resumes_an_interrupted_run_exactly(folder,
     assert state["epoch"] == 1 and state["step_in_epoch"] == 2 and state["step"] == 8
     with pytest.raises(ConfigError, match="resume=true"):
         train.train(compose(folder, out, "epochs=2"), log=quiet)
+    committed = tmp_path / "committed.pt"  # the state as another machine would find it in the repository
+    committed.write_bytes((out / "last.pt").read_bytes())
     resumed = train.train(compose(folder, out, "epochs=2", "resume=true"), log=quiet)
     assert resumed["steps"] == 12 and resumed["epochs"] == 2
     assert [int(r["epoch"]) for r in rows(out / "epochs.csv")] == [1, 2]
     a = torch.load(out / "model_last.pt", weights_only=True)["state_dict"]
     b = torch.load(straight / "model_last.pt", weights_only=True)["state_dict"]
     assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
+    # continued in a fresh output_dir from the copied state: the same model, and a best.pt of its own
+    moved = tmp_path / "moved"
+    with pytest.raises(ConfigError, match="resume_from"):
+        train.train(compose(folder, moved, "epochs=2", "resume=true", f"resume_from={tmp_path / 'none.pt'}"), log=quiet)
+    train.train(compose(folder, moved, "epochs=2", "resume=true", f"resume_from={committed}"), log=quiet)
+    c = torch.load(moved / "model_last.pt", weights_only=True)["state_dict"]
+    assert all(torch.allclose(c[k], b[k], atol=1e-6) for k in c) and (moved / "best.pt").is_file()
+    assert json.loads((moved / "summary.json").read_text())["best_epoch"] == 2
     # the checkpoints are what the plugins load
     from lcr_core.lcrnet import checkpoint
 
