@@ -127,6 +127,41 @@ def _slam_targets(results: dict) -> list[Target]:
     return out
 
 
+def _long(results: dict, name: str, key: str):
+    return _get(results, "bench_long", "configs", name, key)
+
+
+def _long_targets(results: dict) -> list[Target]:
+    """bench_long's rows: the targets hold for the whole 4,572-scan sequence; make bench runs its first
+    600 scans (the `sequence` row says which), `python benchmarks/bench_long.py` the whole of it."""
+    long = results.get("bench_long", {})
+    configs = long.get("configs", {})
+    out = [Target("long sequence (bench_long)", lambda r: _get(r, "bench_long", "sequence"), "4,572 scans, 64 x 1024",
+                  None, "")] if configs else []
+    for name in configs:
+        config, budget = name.split("_budget_")
+        bounded = budget != "null"
+        where = f"{config}, memory_budget={budget}"
+        peak = 1500.0 if "lcrnet" in config else 1000.0
+        out += [Target(f"{where}: frames per second", lambda r, n=name: _long(r, n, "hz"), ">= 10 Hz",
+                       lambda v: v >= 10.0, "Hz"),
+                Target(f"{where}: scans per CPU-second", lambda r, n=name: _long(r, n, "hz_per_cpu_second"),
+                       "reported (a floor of the rate on an idle machine)", None, "Hz"),
+                Target(f"{where}: peak memory", lambda r, n=name: _long(r, n, "peak_rss_mb"),
+                       f"<= {peak:.0f} MB" if bounded else "reported (no budget)",
+                       (lambda v, p=peak: v <= p) if bounded else None, "MB"),
+                Target(f"{where}: growth per 1,000 keyframes", lambda r, n=name: _long(r, n, "mb_per_1000_keyframes"),
+                       "<= 100 MB" if bounded else "reported (no budget)",
+                       (lambda v: v <= 100.0) if bounded else None, "MB")]
+        if bounded:
+            out += [Target(f"{where}: APE change from no budget", lambda r, n=name: _long(r, n, "ape_change_m"),
+                           "<= 0.01 m", lambda v: v <= 0.01, "m"),
+                    Target(f"{where}: the same accepted loops as no budget",
+                           lambda r, n=name: int(_long(r, n, "same_loops_as_unbudgeted")), "1 (yes)",
+                           lambda v: v == 1, "")]
+    return out
+
+
 TARGETS = [
     Target("kiss_icp plugin overhead vs kiss-icp direct (64 x 1024, 65k points)",
            lambda r: _get(r, "bench_odometry", "kiss_plugin_overhead_pct_wall"), "<= 10 %", lambda v: v <= 10.0, "%"),
@@ -198,7 +233,7 @@ TARGETS = [
 
 def evaluate_targets(results: dict) -> dict:
     table = {}
-    for t in TARGETS + _slam_targets(results):
+    for t in TARGETS + _slam_targets(results) + _long_targets(results):
         try:
             value = t.value(results)
         except (KeyError, TypeError, ZeroDivisionError) as exc:
