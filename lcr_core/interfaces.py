@@ -80,6 +80,19 @@ class Dataset(Protocol):
         ...
 
 
+@runtime_checkable
+class Stateful(Protocol):
+    """Optional, for `resume=true` (lcr_core/slam/checkpoint.py): an odometry, backend or retrieval
+    that carries state from one scan to the next gives it as plain data, a dict of numpy arrays and
+    JSON values (nested dicts and lists of them), and takes it back into an instance built from the
+    same config. A component without these methods runs, but its SLAM runs write no checkpoint.
+    Registrations are pairwise functions of their inputs and need none."""
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict) -> None: ...
+
+
 KINDS: dict[str, type] = {
     "odometry": Odometry,
     "retrieval": Retrieval,

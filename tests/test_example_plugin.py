@@ -30,7 +30,11 @@ cfg = config.compose("kiss_icp", ["odometry={name: p2p_icp, voxel_size: 0.4}"])
 odometry = load_registry().build("odometry", cfg.odometry)
 scene = furnished_street(seed=3)
 poses = [odometry.register_frame(scan_at(scene, pose_xy_yaw(0.8 * i, 0.0), index=i)).pose for i in range(4)]
-print(type(odometry).__module__, *poses[-1][:3, 3])
+twin = load_registry().build("odometry", cfg.odometry)  # resumed from the first one's state
+twin.load_state_dict(odometry.state_dict())
+after = scan_at(scene, pose_xy_yaw(3.2, 0.0), index=4)
+resumed = np.abs(odometry.register_frame(after).pose - twin.register_frame(after).pose).max()
+print(type(odometry).__module__, *poses[-1][:3, 3], resumed)
 """
 
 
@@ -42,6 +46,6 @@ def test_example_plugin_is_listed_and_selectable():
     assert "odometry p2p_icp lcr-example-plugin" in out.stdout.splitlines()
     run = subprocess.run([sys.executable, "-c", SELECT], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert run.returncode == 0, run.stderr[-2000:]
-    module, *xyz = run.stdout.split()
-    assert module == "lcr_example_plugin.odometry"
+    module, *xyz, resumed = run.stdout.split()
+    assert module == "lcr_example_plugin.odometry" and float(resumed) < 1e-9
     assert np.linalg.norm(np.array(xyz, dtype=float) - [2.4, 0, 0]) < 0.3

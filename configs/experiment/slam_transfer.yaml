@@ -24,6 +24,9 @@ axes:
     # a featureless tunnel on a country road; the same loop with an HDL-32E, a 70 degree blind sector and motion distortion
     tunnel02-64b: [dataset.preset=sim-tunnel-02]
     tunnel01-32b-blind70: [dataset.preset=sim-tunnel-01]
+    # a randomized held-out sequence (never trained on, never calibrated on): 40 beams, +-18.5 deg, a
+    # 68 deg blind sector, a suburb, the revisit reversed, 1.3 m between scans, two stops
+    rand-heldout-10-40b: [dataset.preset=rand-heldout-10]
 # odometry_ape_rmse: the front-end's own chain in the same run (loop closing leaves it alone), the
 # reference of the target: loop closing APE <= 1/4 of it or <= 0.5 m
 metrics: [ape_rmse, odometry_ape_rmse, rpe_rmse, loops_accepted, loops_false, hz]

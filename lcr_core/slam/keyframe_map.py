@@ -8,13 +8,13 @@ poses known so far and enters the backend at the next chance. Lock order: `_solv
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 
 import numpy as np
 
 from lcr_core import se3
 from lcr_core.interfaces import Backend, Retrieval
+from lcr_core.slam import checkpoint
 from lcr_core.slam.store import ScanStore, StoredKeyframe
 from lcr_core.types import Keyframe, Scan
 
@@ -54,15 +54,6 @@ class KeyframeMap:
         self._chain_sigma: list[np.ndarray] = []
         self._chain_weak: list[np.ndarray] = []
 
-    def __getstate__(self) -> dict:
-        # Scans stay out of checkpoints (megabytes each): `restore_scans` reads them back.
-        self.flush()
-        state = self.__dict__.copy()
-        del state["lock"], state["_solve"]
-        state["keyframes"] = [kf.plain() if isinstance(kf, StoredKeyframe) else dataclasses.replace(kf, scan=None)
-                              for kf in self.keyframes]
-        return state
-
     def restore_scans(self, read_scan) -> None:
         """After a resume: `read_scan(scan_index) -> Scan` gives each keyframe its scan again (into
         the store, which spills them as the budget requires)."""
@@ -79,11 +70,6 @@ class KeyframeMap:
         """A keyframe whose scan goes to the store (a plain Keyframe without one)."""
         args = (id, scan_index, scan, odom_pose, degenerate, min_eigenvalue, timestamp, descriptor)
         return StoredKeyframe(*args, store=self.store) if self.store is not None else Keyframe(*args)
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self.lock = threading.RLock()
-        self._solve = threading.Lock()
 
     def add(self, kf: Keyframe, relative: np.ndarray | None, information: np.ndarray | None) -> np.ndarray:
         """Insert a keyframe chained to the previous one; returns its initial world pose."""
@@ -186,3 +172,56 @@ class KeyframeMap:
     def descriptors_of(self, retrieval: Retrieval) -> dict[int, np.ndarray]:
         """The descriptors `retrieval` gave, by keyframe id (the keyframes it described)."""
         return {kf_id: desc for (kf_id, owner), desc in list(self._descriptors.items()) if owner == id(retrieval)}
+
+    # ---- checkpoints (resume=true) -------------------------------------------------------------
+    def state_dict(self, owners: dict[str, Retrieval]) -> dict:
+        """Everything but the backend (a component of its own) and the scans (`restore_scans` reads them
+        back): keyframe metadata, poses, the odometry chain's deviations, and the descriptors of the
+        retrievals in `owners`, by a name that outlives this run (an object's id does not)."""
+        self.flush()
+        with self.lock:
+            if self._pending:
+                raise RuntimeError("keyframe map: keyframes still pending after a flush")
+            ids = [kf.id for kf in self.keyframes]
+            described = {}
+            for name, retrieval in owners.items():
+                descs = self.descriptors_of(retrieval)
+                keys = sorted(descs)
+                described[name] = {"ids": np.array(keys, np.int64),
+                                   "descriptors": np.stack([descs[k] for k in keys]) if keys else np.zeros(0)}
+            # A keyframe's descriptor is the one its first retrieval gave (describe): named, not copied.
+            names = list(owners)
+            first = [next((n for n, name in enumerate(names)
+                           if self._descriptors.get((kf.id, id(owners[name]))) is kf.descriptor), -1)
+                     for kf in self.keyframes]
+            own = [kf for kf, n in zip(self.keyframes, first, strict=True) if n < 0 and kf.descriptor is not None]
+            return {"keyframes": checkpoint.columns(self.keyframes, Keyframe, skip=("scan", "descriptor")),
+                    "descriptor_of": {"owner": np.array(first, np.int64), "names": names,
+                                      "ids": np.array([kf.id for kf in own], np.int64),
+                                      "own": [np.asarray(kf.descriptor) for kf in own]},
+                    "poses": checkpoint.stack([self._poses[k] for k in ids], (4, 4)),
+                    "chain_sigma": checkpoint.stack(self._chain_sigma, (3, 3)),
+                    "chain_weak": checkpoint.stack(self._chain_weak, (3, 3)), "descriptors": described}
+
+    def load_state_dict(self, state: dict, owners: dict[str, Retrieval]) -> None:
+        """Keyframes without scans (then `restore_scans`), for the retrievals in `owners`."""
+        keyframes = checkpoint.rows(state["keyframes"], Keyframe, scan=None)
+        poses, sigma, weak = (np.asarray(state[k], np.float64) for k in ("poses", "chain_sigma", "chain_weak"))
+        if not len(keyframes) == len(poses) == len(sigma) == len(weak):
+            raise ValueError(f"keyframe map: {len(keyframes)} keyframes, {len(poses)} poses, "
+                             f"{len(sigma)} and {len(weak)} chain deviations")
+        descriptors = {}
+        for name, part in state["descriptors"].items():
+            if name not in owners:
+                raise ValueError(f"keyframe map: descriptors of {name!r}, which this run does not have")
+            for key, desc in zip(part["ids"], part["descriptors"], strict=True):
+                descriptors[(int(key), id(owners[name]))] = np.asarray(desc)
+        of = state["descriptor_of"]
+        own = dict(zip((int(k) for k in of["ids"]), of["own"], strict=True))
+        for kf, n in zip(keyframes, np.asarray(of["owner"]), strict=True):
+            kf.descriptor = descriptors.get((kf.id, id(owners[of["names"][n]]))) if n >= 0 else own.get(kf.id)
+        with self.lock:
+            self.keyframes = keyframes
+            self._poses = {kf.id: np.array(T) for kf, T in zip(keyframes, poses, strict=True)}
+            self._chain_sigma, self._chain_weak = list(sigma), list(weak)
+            self._descriptors, self._pending = descriptors, []

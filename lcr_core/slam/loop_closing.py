@@ -56,6 +56,13 @@ class ReferenceScores:
                 self.scores[kf.id] = float(result.score)
         return self.scores[kf.id]
 
+    def state_dict(self) -> dict:
+        keys = sorted(self.scores)
+        return {"ids": np.array(keys, np.int64), "scores": np.array([self.scores[k] for k in keys], np.float64)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.scores = {int(k): float(v) for k, v in zip(state["ids"], state["scores"], strict=True)}
+
 
 def relative_rule(score: float, reference: float, share: float, floor: float) -> tuple[bool, float]:
     """(passes, ratio): score at least `floor` and at least `share` of a positive reference."""
@@ -213,6 +220,21 @@ class LoopCloser:
             self._confirm(loop)
         record.seconds = time.perf_counter() - start
         return record
+
+    def state_dict(self, records: list[LoopRecord]) -> dict:
+        """`records`: the run's loop records, among which are those of the loops the pairwise rule keeps
+        (a waiting one is accepted later through its record: the checkpoint keeps them one object)."""
+        position = {id(r): i for i, r in enumerate(records)}
+        return {"last_time": self.last_time, "reference": self.reference.state_dict(),
+                "recent": np.array([position[id(o.record)] for o in self._recent], np.int64),
+                "recent_robust": np.array([o.robust for o in self._recent], bool),
+                "recent_waiting": np.array([o.waiting for o in self._recent], bool)}
+
+    def load_state_dict(self, state: dict, records: list[LoopRecord]) -> None:
+        self.last_time = float(state["last_time"])
+        self.reference.load_state_dict(state["reference"])
+        self._recent = [_Loop(records[int(i)], bool(r), bool(w)) for i, r, w in
+                        zip(state["recent"], state["recent_robust"], state["recent_waiting"], strict=True)]
 
     def __call__(self, kf: Keyframe) -> list[LoopRecord]:
         records: list[LoopRecord] = []

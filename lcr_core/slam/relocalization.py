@@ -45,6 +45,13 @@ class Relocalizer:
         self.owns_index = False
         self.reference = ReferenceScores(registration, kmap)
 
+    def state_dict(self) -> dict:
+        return {"last_time": self.last_time, "reference": self.reference.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.last_time = float(state["last_time"])
+        self.reference.load_state_dict(state["reference"])
+
     def discrepancy(self, kf: Keyframe, target: Keyframe, transform: np.ndarray) -> float:
         """Sigmas between where the registration and the graph put the keyframe, in the standard deviation
         the odometry edges between the two add up to (as loop closing's consistency test)."""

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import pickle
 import time
+import warnings
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -12,9 +12,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from lcr_core import config as config_mod
 from lcr_core.errors import ConfigError, DataError
-from lcr_core.io import atomic_write_bytes
 from lcr_core.registry import Registry, load_registry
-from lcr_core.slam import outputs
+from lcr_core.slam import checkpoint, outputs
 from lcr_core.slam.settings import SECTIONS
 from lcr_core.slam.system import SlamSystem
 
@@ -64,7 +63,11 @@ def _progress(enabled: bool, total: int):
                     TimeRemainingColumn(), disable=not enabled, transient=False)
 
 
-CHECKPOINT_VERSION = 3  # 2: keyframe map keeps the odometry chain's covariance; 3: keyframe scan store, KeyIndex in scan_context
+# 2: keyframe map keeps the odometry chain's covariance; 3: keyframe scan store, KeyIndex in scan_context;
+# 4: arrays and JSON (checkpoint.npz), no pickle
+CHECKPOINT_VERSION = checkpoint.VERSION
+CHECKPOINT = Path("state") / "checkpoint.npz"
+LEGACY_CHECKPOINT = Path("state") / "checkpoint.pkl"
 
 
 def _identity(cfg: DictConfig) -> str:
@@ -78,22 +81,27 @@ def _identity(cfg: DictConfig) -> str:
 
 
 def save_checkpoint(path: Path, cfg: DictConfig, system: SlamSystem, next_index: int, elapsed: float) -> None:
-    state = {"version": CHECKPOINT_VERSION, "config": _identity(cfg), "next_index": next_index,
-             "elapsed": elapsed, "system": system}
-    atomic_write_bytes(path, pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+    meta = {"config": _identity(cfg), "next_index": int(next_index), "elapsed": float(elapsed)}
+    checkpoint.save(path, meta, system.state_dict())
 
 
-def load_checkpoint(path: Path, cfg: DictConfig) -> tuple[SlamSystem, int, float]:
-    try:
-        state = pickle.loads(path.read_bytes())
-    except Exception as exc:
-        raise DataError(f"{path}: corrupt checkpoint ({exc}); delete it to start over") from None
-    if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
+def load_checkpoint(path: Path, cfg: DictConfig, system: SlamSystem) -> tuple[int, float]:
+    """Load `path` into `system`, built from `cfg`; returns (next scan index, seconds elapsed)."""
+    stateless = system.stateless()
+    if stateless:
+        raise ConfigError(f"{path}: cannot resume: {stateless[0]}; run without resume=true")
+    loaded = checkpoint.read(path)
+    document = loaded["document"]
+    if document.get("version") != CHECKPOINT_VERSION:
         raise DataError(f"{path}: checkpoint of another format version; delete it to start over")
-    if state["config"] != _identity(cfg):
+    if document.get("config") != _identity(cfg):
         raise ConfigError(f"{path}: checkpoint was written with another config; use another output_dir "
                           "or delete the checkpoint")
-    return state["system"], int(state["next_index"]), float(state["elapsed"])
+    try:
+        system.load_state_dict(checkpoint.state_of(path, loaded))
+        return int(document["next_index"]), float(document["elapsed"])
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:
+        raise DataError(f"{path}: corrupt checkpoint ({type(exc).__name__}: {exc}); delete it to start over") from None
 
 
 # Scans read and prepared ahead of tracking, by mode. In sync mode a loop closure or relocalization
@@ -134,16 +142,24 @@ def run(cfg: DictConfig, registry: Registry | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     config_mod.save(cfg, out / "config.yaml")
     system, dataset = build_system(cfg, registry, scan_dir=out / "state" / "keyframes")
-    checkpoint = out / "state" / "checkpoint.pkl"
-    first, elapsed = 0, 0.0
+    path, first, elapsed = out / CHECKPOINT, 0, 0.0
     if cfg.get("resume", False):
-        if not checkpoint.is_file():
-            raise DataError(f"{checkpoint}: no checkpoint to resume (resume=true); run without resume=true "
+        if not path.is_file():
+            legacy = out / LEGACY_CHECKPOINT
+            if legacy.is_file():
+                raise DataError(f"{legacy}: a checkpoint of an older lcr (a pickle, which this one does not "
+                                "load: loading it could run code); delete it and run without resume=true")
+            raise DataError(f"{path}: no checkpoint to resume (resume=true); run without resume=true "
                             "to start afresh")
-        fresh = system
-        system, first, elapsed = load_checkpoint(checkpoint, cfg)
-        system.use_store(fresh.kmap.store)  # this run's memory budget: it may differ from the checkpoint's
+        first, elapsed = load_checkpoint(path, cfg, system)
         system.restore_scans(dataset)
+    every = system.system_settings.checkpoint_every
+    if every > 0 and system.stateless():
+        # Warned, not refused: the run's results lose nothing, and a refusal would stop every run of
+        # such a plugin under the default checkpoint_every.
+        warnings.warn(f"{system.stateless()[0]}: this run writes no checkpoint for resume=true "
+                      "(system.checkpoint_every=0 says so without this warning)", stacklevel=2)
+        every = 0
     n = len(dataset)
     settings = system.system_settings
     if settings.max_frames > 0:
@@ -154,8 +170,8 @@ def run(cfg: DictConfig, registry: Registry | None = None) -> dict:
             task = progress.add_task("slam", total=n, completed=first, info="")
             for i, scan, prepared in _prefetched(system, dataset, first, n, PREFETCH[settings.mode]):
                 system.track(scan, prepared)
-                if settings.checkpoint_every > 0 and (i + 1) % settings.checkpoint_every == 0 and i + 1 < n:
-                    save_checkpoint(checkpoint, cfg, system, i + 1, time.perf_counter() - start)
+                if every > 0 and (i + 1) % every == 0 and i + 1 < n:
+                    save_checkpoint(path, cfg, system, i + 1, time.perf_counter() - start)
                 if i % 10 == 0 or i == n - 1:
                     hz = (i + 1) / max(time.perf_counter() - start, 1e-9)
                     progress.update(task, completed=i + 1, info=(

@@ -76,9 +76,6 @@ class ScanStore:
                  label: str = "memory_budget") -> None:
         self.budget, self.label = budget, label
         self.directory = Path(directory) if directory is not None else None
-        self._init_state()
-
-    def _init_state(self) -> None:
         self._lock = threading.Lock()
         self._memory: OrderedDict[int, Scan] = OrderedDict()
         self._meta: dict[int, _Meta] = {}
@@ -88,14 +85,6 @@ class ScanStore:
         self._prepared = False
         self.spilled = 0  # scans written (benchmarks and tests read these)
         self.loaded = 0  # scans read back
-
-    def __getstate__(self) -> dict:
-        # Scans stay out of checkpoints: KeyframeMap.restore_scans puts them again after a resume.
-        return {"budget": self.budget, "directory": self.directory, "label": self.label}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._init_state()
 
     # ---- what is where --------------------------------------------------------------------------
     def __contains__(self, key: int) -> bool:
@@ -223,13 +212,3 @@ class StoredKeyframe(Keyframe):
     def scan(self, value: Scan | None) -> None:
         if value is not None:
             self.__dict__["_store"].put(self.id, value)
-
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state.pop("_store", None)
-        return state
-
-    def plain(self) -> Keyframe:
-        """A Keyframe with every field but the scan (for checkpoints)."""
-        return Keyframe(self.id, self.scan_index, None, self.odom_pose, self.degenerate, self.min_eigenvalue,
-                        self.timestamp, self.descriptor)

@@ -7,6 +7,7 @@ error; nothing waits forever.
 
 from __future__ import annotations
 
+import dataclasses
 import queue
 import threading
 import time
@@ -19,6 +20,7 @@ import numpy as np
 from lcr_core import se3
 from lcr_core.errors import LCRError
 from lcr_core.interfaces import Backend, Odometry, Registration, Retrieval
+from lcr_core.slam import checkpoint
 from lcr_core.slam.keyframe_map import KeyframeMap
 from lcr_core.slam.loop_closing import LoopCloser, LoopRecord
 from lcr_core.slam.relocalization import RelocalizationRecord, Relocalizer
@@ -248,31 +250,79 @@ class SlamSystem:
         self.check_workers()
         self.kmap.optimize()
 
-    # ---- checkpoints (resume=true) -------------------------------------------------------------
-    def __getstate__(self) -> dict:
-        """Picklable state between scans (sync mode; threaded mode drains its queues first)."""
+    # ---- checkpoints (resume=true, lcr_core/slam/checkpoint.py) ----------------------------------
+    def components(self) -> dict[str, object]:
+        """The components that carry state from scan to scan, by the config key that builds them (a
+        retrieval shared by loop closing and relocalization once). Registrations carry none."""
+        out: dict[str, object] = {"odometry": self.odometry, "backend": self.kmap.backend}
+        if self.loop_closer is not None:
+            out["retrieval"] = self.loop_closer.retrieval
+        reloc = self.relocalizer.retrieval if self.relocalizer is not None else None
+        if reloc is not None and all(reloc is not c for c in out.values()):
+            out["relocalization.retrieval"] = reloc
+        return out
+
+    def _retrievals(self) -> dict[str, Retrieval]:
+        return {k: c for k, c in self.components().items() if k.endswith("retrieval")}
+
+    def stateless(self) -> list[str]:
+        """Why this system cannot be checkpointed: one line per component without state methods."""
+        return [checkpoint.stateless_message(where, c) for where, c in self.components().items()
+                if not checkpoint.has_state(c)]
+
+    def state_dict(self) -> dict:
+        """The state between two scans as arrays and JSON values (threaded mode drains its queues
+        first); no keyframe scan: restore_scans reads them from the dataset again."""
         for worker in self._workers.values():
             worker.drain()
         self.check_workers()
-        state = self.__dict__.copy()
-        state["_workers"] = {}
-        state["_records_lock"] = None
-        return state
+        sel = self.select_keyframe
+        with self._records_lock:
+            return {
+                "components": {where: c.state_dict() for where, c in self.components().items()},
+                "keyframe_map": self.kmap.state_dict(self._retrievals()),
+                "selector": {"last_pose": checkpoint.optional(sel.last_pose), "last_time": sel.last_time,
+                             "scans_since": sel.scans_since, "prev_degenerate": sel.prev_degenerate,
+                             "prev_was_keyframe": sel.prev_was_keyframe},
+                "loop_closer": self.loop_closer.state_dict(self.loops) if self.loop_closer else None,
+                "relocalizer": self.relocalizer.state_dict() if self.relocalizer else None,
+                "scans": checkpoint.columns(self.scans, ScanRecord),
+                "loops": checkpoint.columns(self.loops, LoopRecord),
+                "relocalizations": checkpoint.columns(self.relocalizations, RelocalizationRecord),
+                "stats": dataclasses.asdict(self.stats), "last_timestamp": self._last_timestamp,
+                "stamps": {"index": np.array(list(self._stamps), np.int64),
+                           "time": np.array(list(self._stamps.values()), np.float64)},
+                "last_kf_odom": checkpoint.optional(self._last_kf_odom)}
 
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._records_lock = threading.Lock()
-        if self.system_settings.mode == "threaded":
-            if self.relocalizer:
-                self._workers["relocalization"] = _Worker("relocalization", self._timed(
-                    "relocalization", self.relocalizer), self._keep_relocs)
-            if self.loop_closer:
-                self._workers["loop_closing"] = _Worker("loop_closing", self._timed(
-                    "loop_closing", self.loop_closer), self._keep_loops)
-
-    def use_store(self, store: ScanStore) -> None:
-        """After a resume, before restore_scans: keep the keyframe scans in `store` (this run's budget)."""
-        self.kmap.store = store
+    def load_state_dict(self, state: dict) -> None:
+        """Into a system just built from the same config (then restore_scans)."""
+        components = self.components()
+        if set(state["components"]) != set(components):
+            raise ValueError(f"components {sorted(state['components'])}, this run has {sorted(components)}")
+        for where, component in components.items():
+            component.load_state_dict(state["components"][where])
+        self.kmap.load_state_dict(state["keyframe_map"], self._retrievals())
+        sel, saved = self.select_keyframe, state["selector"]
+        sel.last_pose = None if saved["last_pose"] is None else np.array(saved["last_pose"], np.float64)
+        sel.last_time, sel.scans_since = float(saved["last_time"]), int(saved["scans_since"])
+        sel.prev_degenerate, sel.prev_was_keyframe = bool(saved["prev_degenerate"]), bool(saved["prev_was_keyframe"])
+        self.scans = checkpoint.rows(state["scans"], ScanRecord)
+        self.loops = checkpoint.rows(state["loops"], LoopRecord)
+        self.relocalizations = checkpoint.rows(state["relocalizations"], RelocalizationRecord)
+        for worker, part in ((self.loop_closer, "loop_closer"), (self.relocalizer, "relocalizer")):
+            if (worker is None) != (state[part] is None):
+                raise ValueError(f"{part}: {'saved' if state[part] is not None else 'not saved'}, "
+                                 f"{'not ' if worker is None else ''}in this run")
+        if self.loop_closer is not None:
+            self.loop_closer.load_state_dict(state["loop_closer"], self.loops)
+        if self.relocalizer is not None:
+            self.relocalizer.load_state_dict(state["relocalizer"])
+        self.stats = Stats(**state["stats"])
+        last = state["last_timestamp"]
+        self._last_timestamp = None if last is None else float(last)
+        self._stamps = {int(i): float(t) for i, t in zip(state["stamps"]["index"], state["stamps"]["time"],
+                                                         strict=True)}
+        self._last_kf_odom = None if state["last_kf_odom"] is None else np.array(state["last_kf_odom"], np.float64)
 
     def restore_scans(self, dataset) -> None:
         """Re-read (and clean again, as tracking did) the keyframes' scans after a resume."""

@@ -52,3 +52,24 @@ class ChainBackend:
 
     def poses(self) -> dict[int, np.ndarray]:
         return {k: T.copy() for k, T in self._poses.items()}
+
+    # ---- checkpoints (resume=true) ------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        def edges(items):
+            return {"keys": np.array([(i, j) for i, j, _ in items], np.int64).reshape(-1, 2),
+                    "relative": np.array([T for *_, T in items], np.float64).reshape(-1, 4, 4)}
+
+        return {"nodes": np.array(list(self._initial), np.int64),
+                "initial": np.array(list(self._initial.values()), np.float64).reshape(-1, 4, 4),
+                "poses": np.array([self._poses[k] for k in self._initial], np.float64).reshape(-1, 4, 4),
+                "odometry": edges(self._odometry), "loops": edges(self.loops)}
+
+    def load_state_dict(self, state: dict) -> None:
+        def edges(part):
+            return [(int(i), int(j), np.array(T, np.float64))
+                    for (i, j), T in zip(part["keys"], part["relative"], strict=True)]
+
+        nodes = [int(k) for k in state["nodes"]]
+        self._initial = {k: np.array(T, np.float64) for k, T in zip(nodes, state["initial"], strict=True)}
+        self._poses = {k: np.array(T, np.float64) for k, T in zip(nodes, state["poses"], strict=True)}
+        self._odometry, self.loops = edges(state["odometry"]), edges(state["loops"])

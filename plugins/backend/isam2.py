@@ -60,7 +60,9 @@ class ISAM2Backend:
         # QR: Cholesky reported long degenerate chains (tunnels, 10 m weak-axis sigmas) as indeterminate.
         self._params = (relinearize_threshold, relinearize_skip, factorization)
         self.isam = self._new_isam()
-        self._all_factors = gtsam.NonlinearFactorGraph()  # everything so far, to rebuild after a resume
+        # Every factor as numbers (kind, keys, measurement, information or None, robust), oldest first:
+        # what a checkpoint stores to rebuild the solver (GTSAM's own serialisation would be code to trust).
+        self._factors: list[tuple[str, int, int, np.ndarray, np.ndarray | None, bool]] = []
         self._graph = gtsam.NonlinearFactorGraph()
         self._values = gtsam.Values()
         self._initial: dict[int, np.ndarray] = {}
@@ -75,54 +77,43 @@ class ISAM2Backend:
         params.setFactorization(self._params[2])
         return gtsam.ISAM2(params)
 
-    def __getstate__(self) -> dict:
-        """ISAM2 itself cannot be pickled: keep every factor and the current estimate instead."""
-        state = self.__dict__.copy()
-        del state["isam"]
-        estimate = self.isam.calculateEstimate() if self.isam.size() else gtsam.Values()
-        state["_resume_estimate"] = estimate
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        estimate = state.pop("_resume_estimate")
-        self.__dict__.update(state)
-        self.isam = self._new_isam()
-        if estimate.size():
-            # Linearised at the saved estimate, the rebuilt solver continues from the same solution.
-            done = gtsam.NonlinearFactorGraph()
-            for i in range(self._all_factors.size() - self._graph.size()):
-                done.add(self._all_factors.at(i))
-            self.isam.update(done, estimate)
-
     def add_node(self, key: int, initial_pose: np.ndarray) -> None:
         key = int(key)
         if key in self._initial:
             raise DataError(f"isam2: node {key} was added twice")
         self._values.insert(key, to_pose3(initial_pose, f"initial pose of node {key}"))
         if not self._initial:
-            prior = gtsam.PriorFactorPose3(key, to_pose3(initial_pose, "prior"), self.prior_noise)
-            self._graph.add(prior)
-            self._all_factors.add(prior)
+            self._add_factor(("prior", key, key, np.array(initial_pose, dtype=np.float64), None, False))
         self._initial[key] = np.array(initial_pose, dtype=np.float64)
 
-    def _edge(self, i: int, j: int, relative: np.ndarray, noise: gtsam.noiseModel.Base, what: str) -> None:
+    def _factor(self, kind: str, i: int, j: int, measured: np.ndarray, information: np.ndarray | None,
+                robust: bool) -> gtsam.NonlinearFactor:
+        if kind == "prior":
+            return gtsam.PriorFactorPose3(i, to_pose3(measured, "prior"), self.prior_noise)
+        default = self.odometry_noise if kind == "odometry" else self.loop_noise
+        noise = default if information is None else _information(information, f"{kind} {i}->{j}")
+        if kind == "loop" and robust and self.loop_robust_k > 0:
+            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(self.loop_robust_k), noise)
+        return gtsam.BetweenFactorPose3(i, j, to_pose3(measured, f"{kind} {i}->{j}"), noise)
+
+    def _add_factor(self, record: tuple) -> None:
+        self._graph.add(self._factor(*record))
+        self._factors.append(record)
+
+    def _edge(self, kind: str, i: int, j: int, relative: np.ndarray, information: np.ndarray | None,
+              robust: bool) -> None:
         for key in (i, j):
             if int(key) not in self._initial:
-                raise DataError(f"isam2: {what} edge {i}->{j} names node {key}, which was never added")
-        factor = gtsam.BetweenFactorPose3(int(i), int(j), to_pose3(relative, f"{what} {i}->{j}"), noise)
-        self._graph.add(factor)
-        self._all_factors.add(factor)
+                raise DataError(f"isam2: {kind} edge {i}->{j} names node {key}, which was never added")
+        info = None if information is None else np.array(information, dtype=np.float64)
+        self._add_factor((kind, int(i), int(j), np.array(relative, dtype=np.float64), info, bool(robust)))
 
     def add_odometry(self, i: int, j: int, relative: np.ndarray, information: np.ndarray | None = None) -> None:
-        noise = self.odometry_noise if information is None else _information(information, f"odometry {i}->{j}")
-        self._edge(i, j, relative, noise, "odometry")
+        self._edge("odometry", i, j, relative, information, False)
 
     def add_loop(self, i: int, j: int, relative: np.ndarray, information: np.ndarray | None = None,
                  robust: bool = True) -> None:
-        noise = self.loop_noise if information is None else _information(information, f"loop {i}->{j}")
-        if robust and self.loop_robust_k > 0:
-            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(self.loop_robust_k), noise)
-        self._edge(i, j, relative, noise, "loop")
+        self._edge("loop", i, j, relative, information, robust)
         self._pending_loop = True
         self.loops.append((int(i), int(j)))
 
@@ -161,3 +152,63 @@ class ISAM2Backend:
         if self._values.exists(key):
             return self._initial[key].copy()
         return self.isam.calculateEstimatePose3(key).matrix()
+
+    # ---- checkpoints (resume=true) ------------------------------------------------------------------
+    _KINDS = ("prior", "odometry", "loop")
+
+    def state_dict(self) -> dict:
+        """Every factor and node as numbers, the nodes not yet optimised, and the solver's linearisation
+        point (its estimate is that plus the step it solved for, which the rebuilt solver solves again)."""
+        done = self.isam.getLinearizationPoint() if self.isam.size() else gtsam.Values()
+        estimate = sorted(int(k) for k in done.keys())
+        info = [f[4] if f[4] is not None else np.full((6, 6), np.nan) for f in self._factors]
+        return {
+            "kind": np.array([self._KINDS.index(f[0]) for f in self._factors], np.int8),
+            "keys": np.array([(f[1], f[2]) for f in self._factors], np.int64).reshape(-1, 2),
+            "measured": np.array([f[3] for f in self._factors], np.float64).reshape(-1, 4, 4),
+            "information": np.array(info, np.float64).reshape(-1, 6, 6),
+            "robust": np.array([f[5] for f in self._factors], bool),
+            "pending_factors": int(self._graph.size()),
+            "nodes": np.array(list(self._initial), np.int64),
+            "initial": np.array(list(self._initial.values()), np.float64).reshape(-1, 4, 4),
+            "pending_nodes": np.array([int(k) for k in self._values.keys()], np.int64),
+            "estimate_keys": np.array(estimate, np.int64),
+            "estimate": np.array([done.atPose3(k).matrix() for k in estimate], np.float64).reshape(-1, 4, 4),
+            "pending_loop": self._pending_loop,
+            "loops": np.array(self.loops, np.int64).reshape(-1, 2),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Rebuild the solver from the factors: those optimised before the checkpoint enter at once,
+        linearised where the saved solver had them, so it solves the same linear system and continues
+        from the same solution; the others wait for the next optimize(), as they did."""
+        kinds, keys = np.asarray(state["kind"]), np.asarray(state["keys"])
+        factors = []
+        for n, kind in enumerate(kinds):
+            info = np.asarray(state["information"][n])
+            factors.append((self._KINDS[int(kind)], int(keys[n, 0]), int(keys[n, 1]),
+                            np.asarray(state["measured"][n], np.float64),
+                            None if np.isnan(info).all() else info, bool(state["robust"][n])))
+        pending = int(state["pending_factors"])
+        if not 0 <= pending <= len(factors):
+            raise ValueError(f"isam2: {pending} pending factors of {len(factors)}")
+        self.isam = self._new_isam()
+        self._factors, self._graph = [], gtsam.NonlinearFactorGraph()
+        done = gtsam.NonlinearFactorGraph()
+        for record in factors[:len(factors) - pending]:
+            done.add(self._factor(*record))
+            self._factors.append(record)
+        estimate = gtsam.Values()
+        for key, T in zip(state["estimate_keys"], state["estimate"], strict=True):
+            estimate.insert(int(key), to_pose3(T, f"estimate of node {key}"))
+        if estimate.size():
+            self.isam.update(done, estimate)
+        for record in factors[len(factors) - pending:]:
+            self._add_factor(record)
+        self._initial = {int(k): np.array(T, np.float64) for k, T in zip(state["nodes"], state["initial"], strict=True)}
+        self._values = gtsam.Values()
+        for key in state["pending_nodes"]:
+            self._values.insert(int(key), to_pose3(self._initial[int(key)], f"initial pose of node {key}"))
+        self._estimate = None
+        self._pending_loop = bool(state["pending_loop"])
+        self.loops = [(int(i), int(j)) for i, j in np.asarray(state["loops"])]

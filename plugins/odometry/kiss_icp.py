@@ -110,26 +110,31 @@ class KissICPOdometry:
 
         estimator.update_model_deviation = recording
 
-    def __getstate__(self) -> dict:
-        """kiss-icp's map and threshold are C++ objects: keep their content (for resume=true)."""
-        state = self.__dict__.copy()
-        kiss = state.pop("kiss")
-        state["_kiss"] = {"last_pose": kiss.last_pose, "last_delta": kiss.last_delta,
-                          "map": kiss.local_map.point_cloud().copy()}
-        return state
+    def state_dict(self) -> dict:
+        """kiss-icp's map and threshold are C++ objects: their content as numbers (for resume=true). The
+        threshold has no getter, so the model deviations it was given are kept to replay them."""
+        return {"last_pose": np.array(self.kiss.last_pose, np.float64),
+                "last_delta": np.array(self.kiss.last_delta, np.float64),
+                "map": np.array(self.kiss.local_map.point_cloud(), np.float64).reshape(-1, 3),
+                "deviations": np.array(self._deviations, np.float64).reshape(-1, 4, 4), "frames": self.frames}
 
-    def __setstate__(self, state: dict) -> None:
+    def load_state_dict(self, state: dict) -> None:
+        """Into a fresh KissICP: the map's points go back voxel by voxel in the order they came out, and
+        the deviations are replayed into the threshold, so both hold what they held."""
         from kiss_icp.kiss_icp import KissICP
 
-        saved = state.pop("_kiss")
-        self.__dict__.update(state)
         self.kiss = KissICP(self.config)
-        self.kiss.last_pose, self.kiss.last_delta = saved["last_pose"], saved["last_delta"]
-        if len(saved["map"]):
-            self.kiss.local_map.add_points(saved["map"])
-        for deviation in self._deviations:
+        self.kiss.last_pose = np.array(state["last_pose"], np.float64).reshape(4, 4)
+        self.kiss.last_delta = np.array(state["last_delta"], np.float64).reshape(4, 4)
+        points = np.asarray(state["map"], np.float64).reshape(-1, 3)
+        if len(points):
+            self.kiss.local_map.add_points(points)
+        deviations = np.array(state["deviations"], np.float64).reshape(-1, 4, 4)
+        for deviation in deviations:
             self.kiss.adaptive_threshold.update_model_deviation(deviation)
+        self._deviations = list(deviations)
         self._record_deviations()
+        self.frames = int(state["frames"])
 
     def _timestamps(self, points: np.ndarray) -> np.ndarray:
         if not self.config.data.deskew:

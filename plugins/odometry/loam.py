@@ -93,6 +93,19 @@ class ALoamOdometry(_LoamBase):
         self.previous = _Target(_Cloud(feats.edges, self.neighbours), _Cloud(feats.planes, self.neighbours))
         return result
 
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        prev = self.previous
+        state["previous"] = None if prev is None else {"edges": prev.edges.points, "planes": prev.planes.points}
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        prev = state["previous"]
+        self.previous = None if prev is None else _Target(
+            _Cloud(np.asarray(prev["edges"]).reshape(-1, 3), self.neighbours),
+            _Cloud(np.asarray(prev["planes"]).reshape(-1, 3), self.neighbours))
+
 
 class FLoamOdometry(_LoamBase):
     """F-LOAM-like: scan-to-map only. Stage one undistorts the features with the constant-velocity

@@ -159,6 +159,47 @@ class _LoamBase:
     def _scan_features(self, pts: np.ndarray) -> Features:
         raise NotImplementedError
 
+    # -- checkpoints (resume=true) ------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """The motion state and the local map's feature scans (the map's search structure is rebuilt
+        from them, as it is after every scan)."""
+        def optional(value):
+            return None if value is None else np.array(value, np.float64)
+
+        return {"pose": optional(self.pose), "velocity": np.array(self.velocity, np.float64),
+                "good_velocity": optional(self.good_velocity), "weak_axis_body": optional(self.weak_axis_body),
+                "map": {"edges": _ragged(self.map.edges), "planes": _ragged(self.map.planes)}}
+
+    def load_state_dict(self, state: dict) -> None:
+        def optional(value, shape):
+            return None if value is None else np.array(value, np.float64).reshape(shape)
+
+        self.pose = optional(state["pose"], (4, 4))
+        self.velocity = np.array(state["velocity"], np.float64).reshape(4, 4)
+        self.good_velocity = optional(state["good_velocity"], (4, 4))
+        self.weak_axis_body = optional(state["weak_axis_body"], (3,))
+        edges, planes = _unragged(state["map"]["edges"]), _unragged(state["map"]["planes"])
+        if len(edges) != len(planes):
+            raise ValueError(f"odometry map: {len(edges)} edge scans for {len(planes)} planar ones")
+        self.map = _FeatureMap(self.map.edges.maxlen, self.map.edge_voxel, self.map.plane_voxel, self.map.k)
+        for e, p in zip(edges, planes, strict=True):
+            self.map.add(e, p)
+
+
+def _ragged(clouds) -> dict:
+    """(N_i, 3) clouds as one array and their sizes (one checkpoint member, not one per scan)."""
+    clouds = list(clouds)
+    points = np.concatenate(clouds) if clouds else np.zeros((0, 3))
+    return {"points": points, "sizes": np.array([len(c) for c in clouds], np.int64)}
+
+
+def _unragged(part: dict) -> list[np.ndarray]:
+    sizes = np.asarray(part["sizes"], np.int64)
+    points = np.asarray(part["points"]).reshape(-1, 3)
+    if sizes.sum() != len(points) or (sizes < 0).any():
+        raise ValueError(f"odometry map: sizes add up to {sizes.sum()}, not to its {len(points)} points")
+    return np.split(points, np.cumsum(sizes)[:-1]) if len(sizes) else []
+
 
 def _base_kwargs(arguments: dict) -> dict:
     # The subclasses repeat the base signature so the config schema (derived from the constructor)

@@ -103,6 +103,31 @@ class KeyIndex:
         finally:
             faiss.omp_set_num_threads(before)
 
+    def state_dict(self) -> dict:
+        """The keys' vectors in id order (every index here stores them exactly), rebuilt on load."""
+        vectors = self.index.reconstruct_n(0, self.index.ntotal) if self.index.ntotal else np.zeros((0, self.dim))
+        return {"vectors": np.asarray(vectors, np.float32).reshape(-1, self.dim), "trained": self.trained}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Into a fresh index, added as they came: the keys before the switch in one batch, so that IVF
+        trains on the same ones; HNSW one at a time, as its graph was built (a batch inserts in parallel)."""
+        vectors = np.ascontiguousarray(state["vectors"], dtype=np.float32)
+        if vectors.ndim != 2 or vectors.shape[1] != self.dim:
+            raise ValueError(f"key index: vectors of shape {vectors.shape}, expected (N, {self.dim})")
+        self.index = self._hnsw() if self.kind == "hnsw" else faiss.IndexFlatL2(self.dim)
+        self.trained = self.kind in ("flat", "hnsw")
+        head = 0 if self.trained else min(self.train_size, len(vectors))
+        if head:
+            self.add(vectors[:head])
+        if isinstance(self.index, faiss.IndexHNSW):
+            for row in vectors[head:]:
+                self.add(row[None])
+        elif head < len(vectors):
+            self.add(vectors[head:])
+        if self.trained != bool(state["trained"]):
+            raise ValueError(f"key index: rebuilt {'with' if self.trained else 'without'} its switch, "
+                             f"saved {'with' if state['trained'] else 'without'} it")
+
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["index"] = faiss.serialize_index(self.index)

@@ -85,7 +85,18 @@ class LCRNetRetrieval:
         hits = [RetrievalHit(key=self._keys[i], distance=float(d)) for d, i in zip(dist[0], ids[0]) if i >= 0]
         return sorted(hits, key=lambda h: h.distance)[:k]
 
-    # SLAM checkpoints pickle the components: keep the index and keys, reload the network.
+    def state_dict(self) -> dict:
+        """The database (for resume=true); the network comes from `checkpoint` again."""
+        return {"keys": np.array(self._keys, np.int64), "index": self._index.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        keys = np.asarray(state["keys"], np.int64).reshape(-1)
+        self._index.load_state_dict(state["index"])
+        if len(self._index) != len(keys):
+            raise ValueError(f"lcrnet: {len(self._index)} indexed descriptors for {len(keys)} keys")
+        self._keys = [int(k) for k in keys]
+
+    # A pickled copy keeps the index and keys and reloads the network.
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_model"] = None

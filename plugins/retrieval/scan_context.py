@@ -163,6 +163,19 @@ class ScanContext:
     def __len__(self) -> int:
         return len(self._keys)
 
+    def state_dict(self) -> dict:
+        descs = np.array(self._descriptors, np.float32).reshape(-1, self.num_rings, self.num_sectors)
+        return {"keys": np.array(self._keys, np.int64), "descriptors": descs, "index": self._index.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        keys, descs = np.asarray(state["keys"], np.int64), np.asarray(state["descriptors"], np.float32)
+        if descs.shape != (len(keys), self.num_rings, self.num_sectors):
+            raise ValueError(f"scan_context: {descs.shape} descriptors for {len(keys)} keys")
+        self._index.load_state_dict(state["index"])
+        if len(self._index) != len(keys):
+            raise ValueError(f"scan_context: {len(self._index)} ring keys for {len(keys)} keys")
+        self._keys, self._descriptors = [int(k) for k in keys], list(descs)
+
     def distance(self, a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
         """Column-shift distance and yaw taking `a`'s points into `b`'s frame."""
         return column_shift_distance(self._check(a), self._check(b), self.search_ratio)

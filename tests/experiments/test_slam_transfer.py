@@ -14,7 +14,7 @@ ROWS = {f"{fe} / {lc}" for fe in ("kiss_icp", "aloam", "floam") for lc in ("sc_i
 def test_the_transfer_matrices_cross_every_front_end_and_loop_closer_with_every_column():
     for name, columns in (("slam_transfer", {"town00-64b", "town00-32b-blind70", "town00-16b", "town01-reversed-64b",
                                               "town01-reversed-32b-blind70", "town01-reversed-16b", "tunnel02-64b",
-                                              "tunnel01-32b-blind70"}),
+                                              "tunnel01-32b-blind70", "rand-heldout-10-40b"}),
                           ("slam_transfer_small", {"demo-64b", "demo-32b-blind70", "demo-16b"})):
         m = sweep.load_matrix(name)
         cells = sweep.expand(m)

@@ -4,8 +4,8 @@ a non-zero exit code, no traceback; `--debug` shows the traceback.
 Tests run as root, so an unreadable file is a directory or a broken symlink where a scan should be.
 """
 
+import io
 import os
-import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -99,9 +99,11 @@ def test_bad_poses_file(tmp_path, content, problem):
 
 def test_corrupt_slam_checkpoint(tmp_path):
     _kitti(tmp_path / "kitti")
-    checkpoint = tmp_path / "out" / "state" / "checkpoint.pkl"
+    checkpoint = tmp_path / "out" / "state" / "checkpoint.npz"
     checkpoint.parent.mkdir(parents=True)
-    checkpoint.write_bytes(pickle.dumps({"version": 1})[:-3] + b"garbage")
+    buf = io.BytesIO()
+    np.savez(buf, poses=np.eye(4))
+    checkpoint.write_bytes(buf.getvalue()[:-40] + b"garbage")  # a zip cut short
     out = _slam_kitti(tmp_path / "kitti", tmp_path / "out", "resume=true")
     assert_one_line_error(out, checkpoint, "corrupt checkpoint")
     assert not (tmp_path / "out" / "poses.txt").exists()
@@ -110,7 +112,7 @@ def test_corrupt_slam_checkpoint(tmp_path):
 def test_missing_slam_checkpoint_with_resume(tmp_path):
     _kitti(tmp_path / "kitti")
     out = _slam_kitti(tmp_path / "kitti", tmp_path / "out", "resume=true")
-    assert_one_line_error(out, tmp_path / "out" / "state" / "checkpoint.pkl", "no checkpoint")
+    assert_one_line_error(out, tmp_path / "out" / "state" / "checkpoint.npz", "no checkpoint")
 
 
 # ---- model checkpoints (lcr register ... registration=lcrnet_lgr registration.checkpoint=...) -------------------

@@ -6,7 +6,6 @@ entry point) put on PYTHONPATH: the real discovery path, no monkeypatching.
 """
 
 import os
-import pickle
 import signal
 import subprocess
 import sys
@@ -18,6 +17,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from lcr_core import config
+from lcr_core.slam import checkpoint as slam_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
 CACHE = ROOT / "cache" / "sim"
@@ -145,7 +145,7 @@ def test_sigint_exits_130_and_keeps_config_and_checkpoint(tmp_path):
     # installs no KeyboardInterrupt handler): give the run the default disposition, as a terminal would.
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    checkpoint = out / "state" / "checkpoint.pkl"
+    checkpoint = out / "state" / "checkpoint.npz"
     deadline = time.time() + 240
     while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
@@ -159,6 +159,6 @@ def test_sigint_exits_130_and_keeps_config_and_checkpoint(tmp_path):
     assert ended - sent < 20.0, why
     assert "interrupted" in stderr and "Traceback" not in stderr, why
     assert (out / "config.yaml").is_file()
-    state = pickle.loads(checkpoint.read_bytes())
+    state = slam_checkpoint.read(checkpoint)["document"]
     assert state["next_index"] % 5 == 0 and state["next_index"] >= 5, state["next_index"]
     assert not (out / "poses.txt").exists()

@@ -1,7 +1,6 @@
 """The keyframe scan store: eviction to disk, reading back the same arrays, the memory budget."""
 
 import io
-import pickle
 
 import numpy as np
 import pytest
@@ -9,6 +8,7 @@ import pytest
 from lcr_core import se3
 from lcr_core.errors import ConfigError, DataError
 from lcr_core.registry import load_registry
+from lcr_core.slam import checkpoint
 from lcr_core.slam.keyframe_map import KeyframeMap
 from lcr_core.slam.store import ScanStore, StoredKeyframe, parse_size, scan_bytes
 from lcr_core.types import Scan
@@ -102,9 +102,12 @@ def test_keyframes_in_a_map_read_their_scans_back_and_checkpoint_without_them(tm
         kmap.add(kf, None if i == 0 else se3.make(translation=(1.0, 0, 0)), None)
     assert store.count_in_memory == 2
     _same(kmap.keyframes[1].scan, scans[1])
-    blob = pickle.dumps(kmap)
-    assert len(blob) < scan_bytes(scans[0])  # no scan in a checkpoint
-    again = pickle.loads(blob)
+    path = tmp_path / "checkpoint.npz"
+    checkpoint.save(path, {}, kmap.state_dict({}))
+    assert path.stat().st_size < scan_bytes(scans[0])  # no scan in a checkpoint
+    again = KeyframeMap(load_registry().build("backend", {"name": "isam2"}), ScanStore(
+        budget=2 * scan_bytes(scans[0]), directory=tmp_path / "again"))
+    again.load_state_dict(checkpoint.state_of(path, checkpoint.read(path)), {})
     assert again.store.count_in_memory == 0 and all(kf.scan is None for kf in again.keyframes)
     again.restore_scans(lambda index: scans[index - 10])
     assert again.store.count_in_memory == 2
@@ -149,7 +152,7 @@ def test_a_resumed_run_reads_its_keyframe_scans_back_into_a_tiny_budget(tmp_path
               "loop_closing.exclude_recent=8", "loop_closing.rate_hz=0", "loop_closing.rho_s=0.6", f"output_dir={out}"]
     full = slam_run.run(config.compose("aloam_sc_icp", [*common, "system.memory_budget=null"]))
     poses = (out / "poses.txt").read_text()
-    assert (out / "state" / "checkpoint.pkl").is_file()  # the one at scan 40 is left over: resume from it
+    assert (out / "state" / "checkpoint.npz").is_file()  # the one at scan 40 is left over: resume from it
     resumed = slam_run.run(config.compose("aloam_sc_icp", [*common, "system.memory_budget=1MB", "resume=true"]))
     assert resumed["keyframe_scans"]["spilled"] > 10 and resumed["keyframes"] == full["keyframes"]
     assert resumed["loops_candidates"] == full["loops_candidates"]

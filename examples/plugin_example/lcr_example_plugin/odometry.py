@@ -43,15 +43,17 @@ class PointToPlaneOdometry:
         self.previous, self.previous_pose = cloud, self.pose.copy()
         return OdometryResult(pose=self.pose.copy())
 
-    def __getstate__(self) -> dict:  # Open3D clouds do not pickle: keep the points (resume=true)
-        state = self.__dict__.copy()
-        if self.previous is not None:
-            state["previous"] = (np.asarray(self.previous.points), np.asarray(self.previous.normals))
-        return state
+    # resume=true: the state between two scans as arrays (a checkpoint holds numbers and JSON only)
+    def state_dict(self) -> dict:
+        empty = np.zeros((0, 3))
+        return {"pose": self.pose, "velocity": self.velocity, "previous_pose": self.previous_pose,
+                "points": np.asarray(self.previous.points) if self.previous is not None else empty,
+                "normals": np.asarray(self.previous.normals) if self.previous is not None else empty}
 
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        if isinstance(self.previous, tuple):
-            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.previous[0]))
-            cloud.normals = o3d.utility.Vector3dVector(self.previous[1])
-            self.previous = cloud
+    def load_state_dict(self, state: dict) -> None:
+        self.pose, self.velocity, self.previous_pose = (np.asarray(state[k], np.float64)
+                                                        for k in ("pose", "velocity", "previous_pose"))
+        self.previous = None
+        if len(state["points"]):
+            self.previous = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(state["points"])))
+            self.previous.normals = o3d.utility.Vector3dVector(np.asarray(state["normals"]))

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import csv
 import json
-import pickle
 
 import numpy as np
 import pytest
 
 from lcr_core import config
 from lcr_core.registry import load_registry
+from lcr_core.slam import checkpoint as slam_checkpoint
 from lcr_core.slam import run
 from lcr_core.slam.settings import SECTIONS
 from plugins import lcrnet_common as common
@@ -82,10 +82,10 @@ def test_paper_system_short_run_encodes_each_keyframe_once(tiny_checkpoint, sim_
     # Retrieval described every keyframe and registration re-used those encodings.
     assert cache.encoded - before == summary["keyframes"]
     assert json.loads((tmp_path / "summary.json").read_text())["keyframes"] == summary["keyframes"]
-    # The resume checkpoint pickles the components: the FAISS index and keys, not the network.
-    state = pickle.loads((tmp_path / "state" / "checkpoint.pkl").read_bytes())
-    retrieval = state["system"].loop_closer.retrieval
-    assert isinstance(retrieval, LCRNetRetrieval) and retrieval._model is None and 0 < len(retrieval) <= 10
+    # The resume checkpoint holds the retrieval's database (keys and index), not the network.
+    path = tmp_path / "state" / "checkpoint.npz"
+    retrieval = slam_checkpoint.state_of(path, slam_checkpoint.read(path))["components"]["retrieval"]
+    assert set(retrieval) == {"keys", "index"} and 0 < len(retrieval["keys"]) <= 10
 
 
 def test_retrieval_and_registration_crops_keep_their_own_encodings(tiny_checkpoint, sim_cache, tmp_path):
