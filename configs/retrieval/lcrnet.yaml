@@ -18,4 +18,7 @@ num_candidates: 0       # index results fetched before the top k are kept (0: k)
 # AUC is 0.774 at 50 m and 0.893 at 80 m, Scan Context's own range (weights/MODEL_CARD.md).
 # Registration keeps 50 m (lcrnet_lgr.yaml): where the crops differ, a scan is encoded once for each.
 max_range: 80.0
-cache_size: 32          # encoder outputs of the latest scans, shared with the lcrnet registration (same crop)
+# Encoder outputs of the latest scans. With registration's crop they are one cache (its size: the larger);
+# with another crop (80 m here, 50 m there) this one only serves a scan described twice, and each entry
+# keeps the whole encoder pyramid (never decoded): 32 of them were ~290 MB on 64 x 1024 scans.
+cache_size: 2

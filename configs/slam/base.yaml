@@ -66,4 +66,4 @@ system:
   max_frames: 0
   checkpoint_every: 200
   progress: true
-  memory_budget: 1GB   # keyframe scans in memory (null: all); the others are spilled to output_dir/state/keyframes/
+  memory_budget: 128MB  # keyframe scans in memory (null: all); the others are spilled to output_dir/state/keyframes/

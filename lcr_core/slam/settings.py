@@ -127,8 +127,8 @@ class SystemSettings:
     # Ground truth is read only for evaluation after the run (APE, loop labels), never by the estimator.
     false_loop_translation: float = 2.0
     false_loop_rotation_deg: float = 5.0
-    # Keyframe scans kept in memory ("1GB", "512MiB"; null: all); the rest wait on disk (store.py).
-    memory_budget: Any = "1GB"
+    # Keyframe scans kept in memory ("128MB", "1.5GB", "512MiB"; null: all); the rest wait on disk (store.py).
+    memory_budget: Any = "128MB"
 
 
 SECTIONS = {

@@ -30,7 +30,7 @@ class LCRNetRetrieval:
     def __init__(self, checkpoint: str = "weights/lcrnet_sim.pt", device: str = "cpu", threads: int = 1,
                  index: str = "flat", nlist: int = 1024, nprobe: int = 16, hnsw_m: int = 32, ef_search: int = 64,
                  train_size: int = 0, num_candidates: int = 0, max_range: float | None = None,
-                 cache_size: int = 32, switch_at: int = 50000, switch_to: str = "ivf") -> None:
+                 cache_size: int = 2, switch_at: int = 50000, switch_to: str = "ivf") -> None:
         common.set_threads(threads)
         self.max_range = common.check_max_range(max_range)
         self.checkpoint, self.device, self.threads = checkpoint, device, threads
