@@ -15,6 +15,7 @@ from lcr_core.errors import ConfigError, DataError
 from lcr_core.registry import Registry, load_registry
 from lcr_core.slam import checkpoint, outputs
 from lcr_core.slam.settings import SECTIONS
+from lcr_core.slam.store import set_mmap_threshold
 from lcr_core.slam.system import SlamSystem
 
 REQUIRED = ("dataset", "odometry", "backend", "output_dir")
@@ -27,6 +28,7 @@ def build_system(cfg: DictConfig, registry: Registry, scan_dir: Path | None = No
             raise ConfigError(f"SLAM config needs {key!r}; top-level keys: {', '.join(map(str, cfg.keys()))}")
     sections = {name: config_mod.check_section(cfg.get(name, {}) or {}, schema, name)
                 for name, schema in SECTIONS.items()}
+    set_mmap_threshold(sections["system"].mmap_threshold)  # before the components allocate
     dataset = registry.build("dataset", cfg.dataset)
     odometry = registry.build("odometry", cfg.odometry)
     backend = registry.build("backend", cfg.backend)
@@ -77,6 +79,7 @@ def _identity(cfg: DictConfig) -> str:
     plain.pop("save_map", None)
     plain.get("system", {}).pop("progress", None)
     plain.get("system", {}).pop("memory_budget", None)  # where scans wait changes no result
+    plain.get("system", {}).pop("mmap_threshold", None)  # nor how the allocator gives memory back
     return OmegaConf.to_yaml(OmegaConf.create(plain))
 
 

@@ -129,6 +129,9 @@ class SystemSettings:
     false_loop_rotation_deg: float = 5.0
     # Keyframe scans kept in memory ("128MB", "1.5GB", "512MiB"; null: all); the rest wait on disk (store.py).
     memory_budget: Any = "128MB"
+    # Blocks of this size or more get their own pages, given back when freed (null: the C library's
+    # default, which lets a long LCR-Net run keep ~150 kB per keyframe of freed tensors; store.py)
+    mmap_threshold: Any = "128KiB"
 
 
 SECTIONS = {

@@ -46,6 +46,28 @@ def parse_size(value, key: str) -> int | None:
     return size
 
 
+M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter
+
+
+def set_mmap_threshold(value, key: str = "system.mmap_threshold") -> bool:
+    """Allocations of at least `value` bytes get their own pages, returned to the system when freed
+    (glibc's mallopt; None: glibc's default). By default glibc raises that threshold to the largest
+    block freed so far, up to 32 MB, so the network's tensors of many sizes end up on the heap, which
+    keeps freed memory: on a long LCR-Net run memory then grows by ~150 kB per keyframe that no array
+    holds. The setting is process-wide. Returns whether the C library took it (False off glibc)."""
+    size = parse_size(value, key)
+    if size is None:
+        return False
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.mallopt(M_MMAP_THRESHOLD, ctypes.c_int(min(size, 2**31 - 1))))
+    except (OSError, AttributeError):  # not glibc (macOS, musl without mallopt)
+        return False
+
+
 def format_size(size: int) -> str:
     for unit, factor in (("GB", 10**9), ("MB", 10**6), ("kB", 10**3)):
         if size >= factor:

@@ -10,7 +10,7 @@ from lcr_core.errors import ConfigError, DataError
 from lcr_core.registry import load_registry
 from lcr_core.slam import checkpoint
 from lcr_core.slam.keyframe_map import KeyframeMap
-from lcr_core.slam.store import ScanStore, StoredKeyframe, parse_size, scan_bytes
+from lcr_core.slam.store import ScanStore, StoredKeyframe, parse_size, scan_bytes, set_mmap_threshold
 from lcr_core.types import Scan
 
 
@@ -158,3 +158,13 @@ def test_a_resumed_run_reads_its_keyframe_scans_back_into_a_tiny_budget(tmp_path
     assert resumed["loops_candidates"] == full["loops_candidates"]
     a, b = np.loadtxt(io.StringIO(poses)), np.loadtxt(out / "poses.txt")
     assert np.abs(a[:, [3, 7, 11]] - b[:, [3, 7, 11]]).max() < 0.01
+
+
+def test_the_mmap_threshold_reaches_glibc_and_a_bad_size_names_its_key():
+    import platform
+
+    if platform.libc_ver()[0] == "glibc":
+        assert set_mmap_threshold("128KiB") is True
+    assert set_mmap_threshold(None) is False  # the C library's own default stays
+    with pytest.raises(ConfigError, match="system.mmap_threshold='lots'"):
+        set_mmap_threshold("lots")
