@@ -67,4 +67,4 @@ system:
   checkpoint_every: 200
   progress: true
   memory_budget: 128MB  # keyframe scans in memory (null: all); the others are spilled to output_dir/state/keyframes/
-  mmap_threshold: 128KiB  # allocations this large get their own pages, freed back to the system (null: libc's default)
+  mmap_threshold: 1MiB  # allocations this large get their own pages, freed back to the system (null: libc's default)

@@ -131,7 +131,7 @@ class SystemSettings:
     memory_budget: Any = "128MB"
     # Blocks of this size or more get their own pages, given back when freed (null: the C library's
     # default, which lets a long LCR-Net run keep ~150 kB per keyframe of freed tensors; store.py)
-    mmap_threshold: Any = "128KiB"
+    mmap_threshold: Any = "1MiB"
 
 
 SECTIONS = {

@@ -54,7 +54,8 @@ def set_mmap_threshold(value, key: str = "system.mmap_threshold") -> bool:
     (glibc's mallopt; None: glibc's default). By default glibc raises that threshold to the largest
     block freed so far, up to 32 MB, so the network's tensors of many sizes end up on the heap, which
     keeps freed memory: on a long LCR-Net run memory then grows by ~150 kB per keyframe that no array
-    holds. The setting is process-wide. Returns whether the C library took it (False off glibc)."""
+    holds (1 MiB: 92 kB, for 11 % more CPU time in page faults; 128 KiB: 21 kB, for 40 %). The
+    setting is process-wide. Returns whether the C library took it (False off glibc)."""
     size = parse_size(value, key)
     if size is None:
         return False
