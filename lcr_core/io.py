@@ -1,12 +1,18 @@
-"""Atomic output files: a file is either the old version or the complete new one, never half."""
+"""Atomic output files: a file is either the old version or the complete new one, never half. And
+the one reader of our .npz files (maps, checkpoints), which never unpickles."""
 
 from __future__ import annotations
 
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+from lcr_core.errors import DataError
 
 
 def current_umask() -> int:
@@ -40,3 +46,30 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 
 def atomic_write_json(path: str | Path, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+class NpzError(DataError):
+    """Why an .npz file was not read. `kind`: "pickle" (it holds an object array or pickled data,
+    which is never loaded, so no code ran), "not_npz" (a file of another kind) or "damaged"
+    (truncated or corrupt); the message is the cause alone, for the caller to name its file."""
+
+    def __init__(self, kind: str, detail: str) -> None:
+        super().__init__(detail)
+        self.kind, self.detail = kind, detail
+
+
+def load_npz(path: str | Path) -> dict[str, Any]:
+    """Every member of an .npz file, with np.load(allow_pickle=False): the arrays, and the raw bytes of
+    a member that is no .npy (a JSON document kept beside them). Any fault is an NpzError."""
+    try:
+        npz = np.load(path, allow_pickle=False)
+        if not isinstance(npz, np.lib.npyio.NpzFile):
+            raise NpzError("not_npz", "a single array, not an .npz archive")
+        with npz:
+            return {name: npz[name] for name in npz.files}
+    except ValueError as exc:  # numpy's only signal that it refused a pickle
+        if "pickle" in str(exc) or "Object arrays" in str(exc):
+            raise NpzError("pickle", str(exc)) from None
+        raise NpzError("damaged", str(exc)) from None
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise NpzError("damaged", f"{type(exc).__name__}: {exc}") from None

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from lcr_core.errors import DataError, PluginError
-from lcr_core.io import atomic_write_bytes
+from lcr_core.io import NpzError, atomic_write_bytes, load_npz
 
 FORMAT, VERSION = "lcr-slam-checkpoint", 4
 MEMBER = "checkpoint.json"
@@ -150,21 +150,17 @@ def read(path: str | Path) -> dict:
     `{"document": ..., "arrays": ...}`. Only np.load(allow_pickle=False) and json.loads."""
     path = Path(path)
     try:
-        npz = np.load(path, allow_pickle=False)
-        if not isinstance(npz, np.lib.npyio.NpzFile):  # a bare .npy array
-            raise DataError(f"{path}: not an {FORMAT} file; delete it to start over")
-        with npz:
-            if MEMBER not in npz.files:
-                raise DataError(f"{path}: not an {FORMAT} file (no {MEMBER}); delete it to start over")
-            text = npz[MEMBER]
-            arrays = {name: npz[name] for name in npz.files if name != MEMBER}
-    except ValueError as exc:
-        if "pickle" in str(exc) or "Object arrays" in str(exc):
+        arrays = load_npz(path)
+    except NpzError as exc:
+        if exc.kind == "pickle":
             raise _pickle_refused(path) from None
-        raise DataError(f"{path}: corrupt checkpoint, truncated or damaged ({exc}); delete it to start over") from None
-    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise DataError(f"{path}: corrupt checkpoint, truncated or damaged ({type(exc).__name__}: {exc}); "
-                        "delete it to start over") from None
+        if exc.kind == "not_npz":
+            raise DataError(f"{path}: not an {FORMAT} file; delete it to start over") from None
+        raise DataError(f"{path}: corrupt checkpoint, truncated or damaged ({exc.detail}); delete it to start "
+                        "over") from None
+    if MEMBER not in arrays:
+        raise DataError(f"{path}: not an {FORMAT} file (no {MEMBER}); delete it to start over")
+    text = arrays.pop(MEMBER)
     try:
         document = json.loads(text if isinstance(text, bytes) else bytes(text))
     except (UnicodeDecodeError, json.JSONDecodeError, TypeError) as exc:

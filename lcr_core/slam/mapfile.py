@@ -17,7 +17,6 @@ import os
 import shutil
 import tempfile
 import time
-import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +26,7 @@ import numpy as np
 from lcr_core import se3
 from lcr_core.errors import DataError
 from lcr_core.geometry.voxel import voxel_downsample
-from lcr_core.io import current_umask
+from lcr_core.io import NpzError, current_umask, load_npz
 from lcr_core.types import Scan
 
 FORMAT, VERSION = "lcr-map", 1
@@ -130,15 +129,12 @@ def _arrays(path: Path, names: dict[str, tuple[str, tuple]]) -> dict[str, np.nda
     if not path.is_file():
         raise DataError(f"{path}: missing from the map")
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            out = {name: npz[name] for name in names if name in npz.files}
-    except ValueError as exc:
-        if "allow_pickle" in str(exc) or "Object arrays" in str(exc):
+        out = load_npz(path)
+    except NpzError as exc:
+        if exc.kind == "pickle":
             raise DataError(f"{path}: holds an object array (a pickle); a map holds plain numbers only, "
                             "and loading one runs no code") from None
-        raise DataError(f"{path}: truncated or corrupt ({exc})") from None
-    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise DataError(f"{path}: truncated or corrupt ({type(exc).__name__}: {exc})") from None
+        raise DataError(f"{path}: truncated or corrupt ({exc.detail})") from None
     for name, (kind, _) in names.items():
         if name not in out:
             raise DataError(f"{path}: no array {name!r}")

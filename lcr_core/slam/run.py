@@ -156,11 +156,11 @@ def run(cfg: DictConfig, registry: Registry | None = None) -> dict:
                             "to start afresh")
         first, elapsed = load_checkpoint(path, cfg, system)
         system.restore_scans(dataset)
-    every = system.system_settings.checkpoint_every
-    if every > 0 and system.stateless():
+    every, stateless = system.system_settings.checkpoint_every, system.stateless()
+    if every > 0 and stateless:
         # Warned, not refused: the run's results lose nothing, and a refusal would stop every run of
         # such a plugin under the default checkpoint_every.
-        warnings.warn(f"{system.stateless()[0]}: this run writes no checkpoint for resume=true "
+        warnings.warn(f"{stateless[0]}: this run writes no checkpoint for resume=true "
                       "(system.checkpoint_every=0 says so without this warning)", stacklevel=2)
         every = 0
     n = len(dataset)
