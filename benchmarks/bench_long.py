@@ -15,6 +15,7 @@ The full size takes long on two shared cores: measured on 600 and 1,500 frames, 
 about 45 minutes (25 of them aloam_lcrnet), plus 4 minutes to generate the sequence. `--frames` sets the size; `make bench` runs 600 frames, --quick 200 of aloam.
 
 Run: .venv/bin/python benchmarks/bench_long.py [--frames 4572] [--configs aloam] [--budgets null 128MB]
+     [--modes sync threaded]
 """
 
 from __future__ import annotations
@@ -91,12 +92,12 @@ def growth_per_1000(samples: list[tuple[int, int, float]]) -> float | None:
     return float(np.polyfit(kf[late], rss[late], 1)[0] * 1000)
 
 
-def _one(config: str, frames: int, budget: str, cache: Path, out: Path, timeout: float) -> dict:
+def _one(config: str, frames: int, budget: str, cache: Path, out: Path, timeout: float, mode: str = "sync") -> dict:
     stats = out / "child.json"
     args = [sys.executable, "-c", _CHILD, str(stats), "slam", config, f"output_dir={out}",
             f"dataset.preset={PRESET}", f"dataset.azimuths={AZIMUTHS}", f"dataset.cache_dir={cache}",
             f"dataset.frames={frames}", "dataset.progress=false", "system.progress=false",
-            "system.checkpoint_every=0", f"system.memory_budget={budget}"]
+            "system.checkpoint_every=0", f"system.memory_budget={budget}", f"system.mode={mode}"]
     start = time.perf_counter()
     try:
         proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
@@ -126,7 +127,7 @@ def _one(config: str, frames: int, budget: str, cache: Path, out: Path, timeout:
 
 
 def run(frames: int | None = None, configs: tuple[str, ...] | None = None,
-        budgets: tuple[str, ...] | None = None, timeout: float = 3600.0) -> dict:
+        budgets: tuple[str, ...] | None = None, timeout: float = 3600.0, modes: tuple[str, ...] = ("sync",)) -> dict:
     from lcr_core.data.sim.sequences import get_spec
     from lcr_core.data.sim.writer import generate
 
@@ -139,21 +140,22 @@ def run(frames: int | None = None, configs: tuple[str, ...] | None = None,
     result: dict = {"sequence": f"{PRESET}, first {frames} frames, 64 x {AZIMUTHS}",
                     "sim_generate_s": round(time.perf_counter() - t, 1), "configs": {}}
     with tempfile.TemporaryDirectory(prefix="bench_long_") as tmp:
-        for config in configs or CONFIGS:
-            for budget in budgets or BUDGETS:
-                name = f"{config}_budget_{budget}"
-                if "lcrnet" in config and not WEIGHTS.is_file():
-                    result["configs"][name] = {"skipped": f"{WEIGHTS.relative_to(ROOT)} not found"}
-                    continue
-                out = Path(tmp) / name
-                out.mkdir()
-                res = result["configs"][name] = _one(config, frames, budget, cache, out, timeout)
-                free = result["configs"].get(f"{config}_budget_null", {})
-                if budget != "null" and "ape_rmse" in res and "ape_rmse" in free:
-                    res["ape_change_m"] = round(abs(res["ape_rmse"] - free["ape_rmse"]), 4)
-                    res["same_loops_as_unbudgeted"] = res["accepted_loops"] == free["accepted_loops"]
-                shown = {k: v for k, v in res.items() if k not in ("rss_samples", "accepted_loops")}
-                print(name, json.dumps(shown), flush=True)
+        runs = [(c, m, b) for c in configs or CONFIGS for m in modes for b in budgets or BUDGETS]
+        for config, mode, budget in runs:
+            name = f"{config}_budget_{budget}" + ("" if mode == "sync" else f"_{mode}")
+            if "lcrnet" in config and not WEIGHTS.is_file():
+                result["configs"][name] = {"skipped": f"{WEIGHTS.relative_to(ROOT)} not found"}
+                continue
+            out = Path(tmp) / name
+            out.mkdir()
+            res = result["configs"][name] = _one(config, frames, budget, cache, out, timeout, mode)
+            res["mode"] = mode
+            free = result["configs"].get(name.replace(f"_budget_{budget}", "_budget_null"), {})
+            if budget != "null" and "ape_rmse" in res and "ape_rmse" in free:
+                res["ape_change_m"] = round(abs(res["ape_rmse"] - free["ape_rmse"]), 4)
+                res["same_loops_as_unbudgeted"] = res["accepted_loops"] == free["accepted_loops"]
+            shown = {k: v for k, v in res.items() if k not in ("rss_samples", "accepted_loops")}
+            print(name, json.dumps(shown), flush=True)
     return result
 
 
@@ -162,9 +164,11 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=None)
     parser.add_argument("--configs", nargs="*", default=None)
     parser.add_argument("--budgets", nargs="*", default=None, help="system.memory_budget values; null: none")
+    parser.add_argument("--modes", nargs="*", default=["sync"], choices=["sync", "threaded"],
+                        help="system.mode values (threaded: loop closing on the second core)")
     args = parser.parse_args()
     print(json.dumps(run(args.frames, tuple(args.configs) if args.configs else None,
-                         tuple(args.budgets) if args.budgets else None), indent=2))
+                         tuple(args.budgets) if args.budgets else None, modes=tuple(args.modes)), indent=2))
 
 
 if __name__ == "__main__":

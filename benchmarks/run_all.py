@@ -139,9 +139,10 @@ def _long_targets(results: dict) -> list[Target]:
     out = [Target("long sequence (bench_long)", lambda r: _get(r, "bench_long", "sequence"), "4,572 scans, 64 x 1024",
                   None, "")] if configs else []
     for name in configs:
-        config, budget = name.split("_budget_")
+        config, rest = name.split("_budget_")
+        budget, _, mode = rest.partition("_")  # a mode other than sync is a suffix: _threaded
         bounded = budget != "null"
-        where = f"{config}, memory_budget={budget}"
+        where = f"{config}, memory_budget={budget}" + (f", {mode}" if mode else "")
         peak = 1500.0 if "lcrnet" in config else 1000.0
         out += [Target(f"{where}: frames per second", lambda r, n=name: _long(r, n, "hz"), ">= 10 Hz",
                        lambda v: v >= 10.0, "Hz"),

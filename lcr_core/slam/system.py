@@ -103,9 +103,12 @@ class _Worker:
         while self.queue.unfinished_tasks and self.error is None and self.thread.is_alive():
             time.sleep(0.005)
 
-    def stop(self, timeout: float = 60.0) -> None:
+    def stop(self) -> None:
+        """Process what is queued, then end. No time limit: a loop closer behind by minutes at the end
+        of a long run still owes those keyframes their loops (a failure ends it at once)."""
         self.queue.put(None)
-        self.thread.join(timeout)
+        while self.thread.is_alive() and self.error is None:
+            self.thread.join(0.1)
 
 
 class SlamSystem:

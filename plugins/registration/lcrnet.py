@@ -36,11 +36,15 @@ class _LCRNetRegistration:
 
     def _setup(self, checkpoint: str, device: str, threads: int, overlap_distance: float, normal_radius: float,
                max_range: float | None, cache_size: int, score: str, icp_refine: list[float],
-               icp_refine_voxel: float | None = None, parallel_scans: bool = False) -> None:
+               icp_refine_voxel: float | None = None, parallel_scans: bool = False,
+               icp_refine_max_shift: float = 0.0) -> None:
         self.parallel_scans, self._helper = bool(parallel_scans), None
         self.icp_refine = [float(d) for d in icp_refine]
         if any(not d > 0 for d in self.icp_refine):
             raise ConfigError(f"{self.name}.icp_refine: correspondence distances must be > 0, got {list(icp_refine)}")
+        if not icp_refine_max_shift >= 0:
+            raise ConfigError(f"{self.name}.icp_refine_max_shift must be >= 0 (0: no limit), got {icp_refine_max_shift}")
+        self.icp_refine_max_shift = float(icp_refine_max_shift)
         if icp_refine_voxel is not None and not icp_refine_voxel > 0:
             raise ConfigError(f"{self.name}.icp_refine_voxel must be > 0 or null, got {icp_refine_voxel}")
         self.icp_refine_voxel = icp_refine_voxel
@@ -134,10 +138,14 @@ class _LCRNetRegistration:
         barely moves, and its noise discarded polishes that took loops from ~5 cm to ~1 cm."""
         method = o3d.pipelines.registration.TransformationEstimationPointToPlane()
         criteria = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30)
-        refined = T
+        refined, reach = T, self.icp_refine_max_shift
         for distance in self.icp_refine:
             refined = np.array(o3d.pipelines.registration.registration_icp(
                 source, target, distance, refined, method, criteria).transformation)
+            # Moved farther than its reach: the pose started outside ICP's basin (a wrong match, which
+            # ICP drags metres to a wrong minimum at full iterations per stage); stop here.
+            if reach > 0 and np.linalg.norm(refined[:3, 3] - T[:3, 3]) > reach:
+                return T, False
         last = self.icp_refine[-1]
         def score(pose: np.ndarray) -> float:
             ev = o3d.pipelines.registration.evaluate_registration(source, target, last, pose)
@@ -248,6 +256,10 @@ class LCRNetLGR(_LCRNetRegistration):
     the polished pose; `confidence` and `inlier_ratio` stay the network's.
     icp_refine_voxel: null polishes on the level-0 points (the network's crop); a size (metres) polishes
     on the whole scans voxelised at it, as the `icp` plugin registers.
+    icp_refine_max_shift: metres (0: no limit); a polish that moves the network's translation farther
+    is dropped at that stage and the network's pose kept. Wrong candidates drift metres at full
+    iterations per stage, most of their cost; but ICP also rescues a few right matches from metres
+    away (docs/lcrnet.md has the measured trade-off), so it is off by default.
     ransac_fallback: null: LGR alone; a score: when LGR's pose scores below it, RANSAC over the same
     correspondences (the checkpoint's threshold, `ransac_iterations` samples) is polished and scored
     too, and the higher score wins (extras `solver` says which).
@@ -265,9 +277,10 @@ class LCRNetLGR(_LCRNetRegistration):
                  max_range: float | None = None, score: str = "confidence", cache_size: int = 32,
                  icp_refine: list[float] = [],  # noqa: B006 (a config default)
                  icp_refine_voxel: float | None = None, ransac_fallback: float | None = None,
-                 ransac_iterations: int | None = None, seed: int = 0, parallel_scans: bool = False) -> None:
+                 ransac_iterations: int | None = None, seed: int = 0, parallel_scans: bool = False,
+                 icp_refine_max_shift: float = 0.0) -> None:
         self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score,
-                    icp_refine, icp_refine_voxel, parallel_scans)
+                    icp_refine, icp_refine_voxel, parallel_scans, icp_refine_max_shift)
         cfg = self._model.config
         self.ransac_fallback = None if ransac_fallback is None else float(ransac_fallback)
         self.ransac_threshold = float(cfg.ransac_threshold)
@@ -302,9 +315,10 @@ class LCRNetRANSAC(_LCRNetRegistration):
                  overlap_distance: float = 0.6, normal_radius: float = 1.0, max_range: float | None = None,
                  score: str = "confidence", cache_size: int = 32,
                  icp_refine: list[float] = [],  # noqa: B006 (a config default)
-                 icp_refine_voxel: float | None = None, parallel_scans: bool = False) -> None:
+                 icp_refine_voxel: float | None = None, parallel_scans: bool = False,
+                 icp_refine_max_shift: float = 0.0) -> None:
         self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score,
-                    icp_refine, icp_refine_voxel, parallel_scans)
+                    icp_refine, icp_refine_voxel, parallel_scans, icp_refine_max_shift)
         cfg = self._model.config
         self.ransac_threshold = float(cfg.ransac_threshold if threshold is None else threshold)
         self.ransac_iterations = int(cfg.ransac_iterations if iterations is None else iterations)

@@ -65,3 +65,6 @@ def test_long_sequence_rows_judge_the_budgeted_runs_against_the_unbudgeted_one()
                    "growth per 1,000 keyframes": False, "APE change from no budget": False,
                    "the same accepted loops as no budget": False}
     assert table["long sequence (bench_long)"]["value"] == "sim-long-00, first 600 frames"
+    results["bench_long"]["configs"] = {"aloam_lcrnet_budget_128MB_threaded": {**free, "peak_rss_mb": 1400.0}}
+    met = {k: v["met"] for k, v in run_all.evaluate_targets(results).items() if "memory_budget" in k}
+    assert met["aloam_lcrnet, memory_budget=128MB, threaded: peak memory"]  # the mode is not the budget

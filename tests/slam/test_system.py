@@ -10,7 +10,7 @@ import pytest
 from lcr_core import config
 from lcr_core.registry import load_registry
 from lcr_core.slam import run as slam_run
-from lcr_core.slam.system import WorkerError
+from lcr_core.slam.system import WorkerError, _Worker
 from lcr_core.types import Scan
 
 
@@ -120,3 +120,16 @@ def test_bad_scans_are_skipped_and_counted(sim_cache, tmp_path):
     assert len(caught) == 6
     traj = system.trajectory()
     assert traj.shape == (12, 4, 4) and np.isfinite(traj).all()
+
+
+def test_a_worker_stops_only_after_its_backlog():
+    """The end of a threaded run waits for every queued keyframe, however far behind the worker is
+    (a time limit here would drop the loops of the keyframes still queued)."""
+    import time
+
+    done = []
+    worker = _Worker("slow", lambda item: (time.sleep(0.02), item)[1], done.append)
+    for i in range(40):
+        worker.queue.put(i)
+    worker.stop()
+    assert done == list(range(40)) and not worker.thread.is_alive()

@@ -141,6 +141,25 @@ def test_icp_refine_polishes_a_close_estimate_and_stays_local(tiny_checkpoint, s
         LCRNetRANSAC(checkpoint=tiny_checkpoint, icp_refine=[1.0, 0.0])
 
 
+def test_a_polish_that_moves_beyond_its_reach_keeps_the_solvers_pose(tiny_checkpoint, shifted):
+    """ICP from a wrong match drags the pose metres to a wrong minimum; a polish moving the
+    translation farther than icp_refine_max_shift is dropped."""
+    source, target, truth = shifted
+    off = truth @ se3.make(translation=[1.5, 0.0, 0.0])
+    far = LCRNetLGR(checkpoint=tiny_checkpoint, icp_refine=[3.0, 1.0, 0.5], icp_refine_max_shift=0)
+    far.solve = _solving_to(off)
+    result = far.register(source, target)  # 0: no limit, the polish walks the 1.5 m to the truth
+    assert result.extras["icp_refined"] and se3.translation_error(result.transform, truth) < 0.05
+    near = LCRNetLGR(checkpoint=tiny_checkpoint, icp_refine=[3.0, 1.0, 0.5], icp_refine_max_shift=0.5)
+    near.solve = _solving_to(off)
+    result = near.register(source, target)
+    assert not result.extras["icp_refined"] and se3.translation_error(result.transform, off) < 1e-6
+    default = LCRNetLGR(checkpoint=tiny_checkpoint, icp_refine=[3.0, 1.0, 0.5])
+    assert default.icp_refine_max_shift == 0.0  # off: a polish may walk as far as it converges
+    with pytest.raises(ConfigError, match="icp_refine_max_shift"):
+        LCRNetLGR(checkpoint=tiny_checkpoint, icp_refine=[1.0], icp_refine_max_shift=-1.0)
+
+
 def test_ransac_fallback_replaces_a_low_scoring_lgr_pose(tiny_checkpoint, shifted):
     source, target, truth = shifted
     wrong = truth @ se3.make(se3.rot_z(np.radians(90.0)), [6.0, 0.0, 0.0])
