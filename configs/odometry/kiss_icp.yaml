@@ -12,6 +12,11 @@ normal_neighbours: 7
 odometry_sigma: 0.05      # metres, a fully constrained axis of one relative motion
 weak_axis_sigma: 1.0      # metres added along the weak axis of a degenerate scan
 min_points: 50
+# A degenerated scan moves along its weak axis at the last well-constrained speed (as aloam and floam
+# do). kiss-icp itself stalls in a featureless tunnel, on both laps alike, so the laps still meet and
+# loop closing cannot see the 130 m each lap lacks: kiss_icp_sc_icp on sim-tunnel-02 (never trained
+# or calibrated on) 31.6 m APE with false, 4.6 m with true.
+constrain_weak_axis: true
 # Any other kiss-icp setting: {data|mapping|registration|adaptive_threshold: {key: value}}.
 # initial_threshold (kiss-icp: 2 m) is the ICP kernel until the car has moved: a sequence that starts
 # at 14 m/s (sim-demo) lost 22 m in its first 25 frames at 2 m, 4 m at 5 m.

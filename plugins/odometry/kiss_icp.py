@@ -50,7 +50,9 @@ class KissICPOdometry:
     Explicit arguments set the common kiss-icp options; `settings` passes any other one through,
     as {section: {key: value}} with kiss-icp's sections (data, mapping, registration,
     adaptive_threshold), and wins over the explicit arguments. `voxel_size` None: max_range / 100,
-    kiss-icp's own rule.
+    kiss-icp's own rule. `constrain_weak_axis`: a degenerated scan moves along its weak axis at the
+    speed of the last well-constrained scan, as the LOAM front-ends do (kiss-icp stalls in a
+    featureless tunnel, and stalls the same way on every pass, which loop closing cannot see).
     """
 
     def __init__(
@@ -67,6 +69,7 @@ class KissICPOdometry:
         odometry_sigma: float = 0.05,
         weak_axis_sigma: float = 1.0,
         min_points: int = 50,
+        constrain_weak_axis: bool = True,
         settings: dict | None = None,
     ) -> None:
         from kiss_icp.kiss_icp import KissICP
@@ -99,6 +102,10 @@ class KissICPOdometry:
         self.k = normal_neighbours
         self.rows = degeneracy_points
         self.frames = 0
+        self.constrain = bool(constrain_weak_axis)
+        # relative motion of the last clearly well-constrained scan (eigenvalue at least twice the
+        # threshold), as the LOAM front-ends keep it
+        self.good_velocity: np.ndarray | None = None
 
     def _record_deviations(self) -> None:
         estimator = self.kiss.adaptive_threshold
@@ -116,7 +123,8 @@ class KissICPOdometry:
         return {"last_pose": np.array(self.kiss.last_pose, np.float64),
                 "last_delta": np.array(self.kiss.last_delta, np.float64),
                 "map": np.array(self.kiss.local_map.point_cloud(), np.float64).reshape(-1, 3),
-                "deviations": np.array(self._deviations, np.float64).reshape(-1, 4, 4), "frames": self.frames}
+                "deviations": np.array(self._deviations, np.float64).reshape(-1, 4, 4), "frames": self.frames,
+                "good_velocity": None if self.good_velocity is None else np.array(self.good_velocity, np.float64)}
 
     def load_state_dict(self, state: dict) -> None:
         """Into a fresh KissICP: the map's points go back voxel by voxel in the order they came out, and
@@ -135,6 +143,8 @@ class KissICPOdometry:
         self._deviations = list(deviations)
         self._record_deviations()
         self.frames = int(state["frames"])
+        good = state.get("good_velocity")
+        self.good_velocity = None if good is None else np.array(good, np.float64).reshape(4, 4)
 
     def _timestamps(self, points: np.ndarray) -> np.ndarray:
         if not self.config.data.deskew:
@@ -151,10 +161,13 @@ class KissICPOdometry:
         pts = np.asarray(raw if finite is None else raw[finite], dtype=np.float64)
         if len(pts) < self.min_points:
             return self._coast()
+        prev = np.array(self.kiss.last_pose, dtype=np.float64)
         _, source = self.kiss.register_frame(pts, self._timestamps(pts))
         pose = np.array(self.kiss.last_pose, dtype=np.float64)
-        self.frames += 1
         deg = self._degeneracy(np.asarray(source, dtype=np.float64))
+        if self.frames:
+            pose = self._keep_speed(prev, pose, deg)
+        self.frames += 1
         return OdometryResult(
             pose=pose,
             degenerate=deg.degenerate,
@@ -162,6 +175,19 @@ class KissICPOdometry:
             information=information_matrix(deg, self.sigma, self.weak_sigma),
             weak_axis=pose[:3, :3] @ deg.weak_axis_body,
         )
+
+    def _keep_speed(self, prev: np.ndarray, pose: np.ndarray, deg) -> np.ndarray:
+        """With constrain_weak_axis, a degenerated scan moves along its weak axis at the speed of the
+        last well-constrained one (kiss-icp stalls or races there); kiss-icp continues from that pose."""
+        step = np.linalg.inv(prev) @ pose
+        if self.constrain and deg.degenerate and self.good_velocity is not None:
+            a = deg.weak_axis_body
+            step[:3, 3] += a * (a @ self.good_velocity[:3, 3] - a @ step[:3, 3])
+            pose = prev @ step
+            self.kiss.last_pose, self.kiss.last_delta = pose.copy(), step.copy()
+        elif deg.min_eigenvalue >= 2.0 * self.threshold:
+            self.good_velocity = step
+        return pose
 
     def _degeneracy(self, source: np.ndarray):
         """Point-to-plane rows at (an even subsample of) kiss-icp's registration points, scan frame.

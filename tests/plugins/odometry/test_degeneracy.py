@@ -135,6 +135,30 @@ def test_tunnel_keeps_the_last_well_constrained_velocity(name):
     assert abs(results[-1].pose[0, 3] - x[-1]) < 1.0, (results[-1].pose[0, 3], x[-1])
 
 
+@pytest.mark.parametrize("constrain", [True, False])
+def test_kiss_icp_keeps_the_last_well_constrained_speed_along_the_weak_axis(constrain):
+    """kiss-icp's own solve cannot be steered, so the wrapper corrects its result: with
+    constrain_weak_axis a degenerated scan's step along the weak axis becomes the last well-constrained
+    one's, and kiss-icp continues from there; across the axis, and without the option, kiss-icp's
+    step stands. (From a standstill in a synthetic tunnel kiss-icp never reaches a well-constrained
+    speed, so this is tested on the step itself.)"""
+    from plugins.odometry.degeneracy import Degeneracy
+
+    odom = load_registry().build("odometry", {"name": "kiss_icp", "constrain_weak_axis": constrain})
+    good = Degeneracy(0.2, np.array([1.0, 0.0, 0.0]), False, np.eye(6), 500)
+    prev, moved = pose_xy_yaw(10.0, 0.0), pose_xy_yaw(11.0, 0.0)
+    assert odom._keep_speed(prev, moved, good) is moved and odom.good_velocity[0, 3] == pytest.approx(1.0)
+    stalled = pose_xy_yaw(12.0, 0.05)  # 0.1 m along x (the weak axis) after 11.9, and 0.05 m across
+    tunnel = Degeneracy(0.01, np.array([1.0, 0.0, 0.0]), True, np.eye(6), 500)
+    pose = odom._keep_speed(pose_xy_yaw(11.9, 0.0), stalled, tunnel)
+    if constrain:
+        assert pose[0, 3] == pytest.approx(12.9) and pose[1, 3] == pytest.approx(0.05)
+        assert np.allclose(odom.kiss.last_pose, pose)
+    else:
+        assert pose is stalled
+    assert odom.good_velocity[0, 3] == pytest.approx(1.0)  # a degenerated step is never the reference
+
+
 def test_compiled_normals_equal_the_numpy_pca():
     """pca_kernel (what normals_from_cloud runs) against the vectorised reference, pca_normals."""
     from scipy.spatial import cKDTree
