@@ -106,9 +106,8 @@ class _Worker:
     def stop(self) -> None:
         """Process what is queued, then end. No time limit: a loop closer behind by minutes at the end
         of a long run still owes those keyframes their loops (a failure ends it at once)."""
-        self.queue.put(None)
-        while self.thread.is_alive() and self.error is None:
-            self.thread.join(0.1)
+        self.queue.put(None)  # after the queued keyframes; a failed worker has returned already
+        self.thread.join()
 
 
 class SlamSystem:

@@ -99,6 +99,14 @@ def information_matrix(
     return 0.5 * (info + info.T)
 
 
+def keep_speed_along(step: np.ndarray, axis: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """`step` (a relative motion, 4x4) with its translation along the unit `axis` replaced by that of
+    `reference`: a degenerated scan moves along its weak axis at the last well-constrained speed.
+    Changes `step` in place and returns it."""
+    step[:3, 3] += axis * (axis @ reference[:3, 3] - axis @ step[:3, 3])
+    return step
+
+
 def weak_prior(weak_sigma: float, rotation_sigma: float = 0.1) -> np.ndarray:
     """Information of a relative motion nothing measured (a skipped or failed scan)."""
     return np.diag([rotation_sigma**-2] * 3 + [weak_sigma**-2] * 3)

@@ -20,7 +20,7 @@ import numpy as np
 
 from lcr_core.errors import ConfigError
 from lcr_core.types import OdometryResult, Scan
-from plugins.odometry.degeneracy import information_matrix, plane_degeneracy, weak_prior
+from plugins.odometry.degeneracy import information_matrix, keep_speed_along, plane_degeneracy, weak_prior
 from plugins.odometry.features import sweep_time
 
 _SECTIONS = ("data", "mapping", "registration", "adaptive_threshold")
@@ -181,9 +181,7 @@ class KissICPOdometry:
         last well-constrained one (kiss-icp stalls or races there); kiss-icp continues from that pose."""
         step = np.linalg.inv(prev) @ pose
         if self.constrain and deg.degenerate and self.good_velocity is not None:
-            a = deg.weak_axis_body
-            step[:3, 3] += a * (a @ self.good_velocity[:3, 3] - a @ step[:3, 3])
-            pose = prev @ step
+            pose = prev @ keep_speed_along(step, deg.weak_axis_body, self.good_velocity)
             self.kiss.last_pose, self.kiss.last_delta = pose.copy(), step.copy()
         elif deg.min_eigenvalue >= 2.0 * self.threshold:
             self.good_velocity = step

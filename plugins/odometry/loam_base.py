@@ -14,7 +14,7 @@ from lcr_core import se3
 from lcr_core.errors import ConfigError
 from lcr_core.geometry.voxel import voxel_downsample
 from lcr_core.types import OdometryResult, Scan
-from plugins.odometry.degeneracy import Degeneracy, assess, information_matrix, weak_prior
+from plugins.odometry.degeneracy import Degeneracy, assess, information_matrix, keep_speed_along, weak_prior
 from plugins.odometry.features import Features, extract_features
 from plugins.odometry.loam_match import _Cloud, _Matcher, _Target
 
@@ -107,8 +107,7 @@ class _LoamBase:
             return np.eye(4)
         V = self.velocity.copy()
         if self.constrain and self.weak_axis_body is not None and self.good_velocity is not None:
-            a = self.weak_axis_body
-            V[:3, 3] += a * (a @ self.good_velocity[:3, 3] - a @ V[:3, 3])
+            keep_speed_along(V, self.weak_axis_body, self.good_velocity)
         return self.pose @ V
 
     def _fallback(self) -> OdometryResult:
