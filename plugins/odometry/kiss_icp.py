@@ -22,6 +22,7 @@ from lcr_core.errors import ConfigError
 from lcr_core.types import OdometryResult, Scan
 from plugins.odometry.degeneracy import information_matrix, keep_speed_along, plane_degeneracy, weak_prior
 from plugins.odometry.features import sweep_time
+from plugins.odometry.plane_refine import AXES, refine_to_map
 
 _SECTIONS = ("data", "mapping", "registration", "adaptive_threshold")
 
@@ -53,6 +54,10 @@ class KissICPOdometry:
     kiss-icp's own rule. `constrain_weak_axis`: a degenerated scan moves along its weak axis at the
     speed of the last well-constrained scan, as the LOAM front-ends do (kiss-icp stalls in a
     featureless tunnel, and stalls the same way on every pass, which loop closing cannot see).
+    `plane_refine` ("full", "rpz" or "off"): after kiss-icp's point-to-point alignment, a few
+    point-to-plane steps against its local map (`plugins.odometry.plane_refine`), on at most
+    `plane_refine_points` of its registration points; they remove the tilt that point-to-point ICP
+    picks up from sparse ground rings. "off" gives kiss-icp's own poses.
     """
 
     def __init__(
@@ -70,6 +75,8 @@ class KissICPOdometry:
         weak_axis_sigma: float = 1.0,
         min_points: int = 50,
         constrain_weak_axis: bool = True,
+        plane_refine: str = "full",
+        plane_refine_points: int = 1000,
         settings: dict | None = None,
     ) -> None:
         from kiss_icp.kiss_icp import KissICP
@@ -91,6 +98,11 @@ class KissICPOdometry:
         if min_points < 1 or degeneracy_points < 30 or normal_neighbours < 3:
             raise ConfigError(f"odometry: need min_points >= 1, degeneracy_points >= 30, normal_neighbours >= 3; got "
                               f"{min_points}, {degeneracy_points}, {normal_neighbours}")
+        if plane_refine not in ("off", *AXES):
+            raise ConfigError(f"odometry.plane_refine: {plane_refine!r}; one of off, {', '.join(AXES)}")
+        if plane_refine_points < 30:
+            raise ConfigError(f"odometry.plane_refine_points must be at least 30, got {plane_refine_points}")
+        self.plane_refine, self.refine_points = plane_refine, int(plane_refine_points)
         self.config = config
         self.kiss = KissICP(config)
         self._deviations: list[np.ndarray] = []  # replayed into the threshold after a resume
@@ -162,7 +174,10 @@ class KissICPOdometry:
         if len(pts) < self.min_points:
             return self._coast()
         prev = np.array(self.kiss.last_pose, dtype=np.float64)
-        _, source = self.kiss.register_frame(pts, self._timestamps(pts))
+        if self.plane_refine == "off":
+            _, source = self.kiss.register_frame(pts, self._timestamps(pts))
+        else:
+            source = self._register_refined(pts, self._timestamps(pts))
         pose = np.array(self.kiss.last_pose, dtype=np.float64)
         deg = self._degeneracy(np.asarray(source, dtype=np.float64))
         if self.frames:
@@ -175,6 +190,26 @@ class KissICPOdometry:
             information=information_matrix(deg, self.sigma, self.weak_sigma),
             weak_axis=pose[:3, :3] @ deg.weak_axis_body,
         )
+
+    def _register_refined(self, points: np.ndarray, timestamps: np.ndarray) -> np.ndarray:
+        """KissICP.register_frame's steps, with the point-to-plane refinement between kiss-icp's
+        alignment and its map update, so the map holds the scan where the refined pose puts it."""
+        kiss = self.kiss
+        frame = kiss.preprocessor.preprocess(points, timestamps, kiss.last_delta)
+        source, frame_downsample = kiss.voxelize(frame)
+        sigma = kiss.adaptive_threshold.get_threshold()
+        guess = kiss.last_pose @ kiss.last_delta
+        pose = kiss.registration.align_points_to_map(points=source, voxel_map=kiss.local_map, initial_guess=guess,
+                                                     max_correspondance_distance=3 * sigma, kernel=sigma)
+        if not kiss.local_map.empty():
+            stride = max(1, -(-len(source) // self.refine_points))
+            pose = refine_to_map(pose, np.asarray(source, np.float64)[::stride], kiss.local_map.point_cloud(),
+                                 self.plane_refine, radius=2.0 * self.voxel)
+        kiss.adaptive_threshold.update_model_deviation(np.linalg.inv(guess) @ pose)
+        kiss.local_map.update(frame_downsample, pose)
+        kiss.last_delta = np.linalg.inv(kiss.last_pose) @ pose
+        kiss.last_pose = pose
+        return source
 
     def _keep_speed(self, prev: np.ndarray, pose: np.ndarray, deg) -> np.ndarray:
         """With constrain_weak_axis, a degenerated scan moves along its weak axis at the speed of the

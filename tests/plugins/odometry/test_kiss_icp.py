@@ -1,4 +1,4 @@
-"""The kiss_icp plugin is kiss-icp itself (same poses), with its settings passed through."""
+"""The kiss_icp plugin is kiss-icp itself (same poses with plane_refine off), with its settings passed through."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def test_poses_are_kiss_icps_own(scans):
     config.data.deskew = False
     config.mapping.voxel_size = 1.0
     direct = KissICP(config)
-    plugin = KissICPOdometry()
+    plugin = KissICPOdometry(plane_refine="off")
     for s in scans:
         direct.register_frame(s.points.astype(np.float64), np.zeros(0))
         # Same algorithm, same input: equal up to the rounding of kiss-icp's threaded reductions.
