@@ -1,5 +1,9 @@
 """Per-scan time of the odometry plugins: kiss_icp (plugin vs kiss-icp called directly), aloam, floam.
 
+The overhead compares the plugin with `plane_refine: off` (kiss-icp's own poses, so the same work plus
+the plugin's degeneracy and bookkeeping) with kiss-icp direct; `kiss_icp plugin, plane_refine full` is
+the plugin as the configs run it, whose point-to-plane refinement is extra work, timed on its own row.
+
 Usage: python benchmarks/bench_odometry.py [--beams 64] [--azimuths 1024] [--scans 20] [--repeats 12]
 `run(scans=None) -> dict` is what `make bench` calls; without scans it ray-casts a drive through
 tests/synthetic.py's street (with street furniture). Times are medians over interleaved repeats of the mean
@@ -46,11 +50,11 @@ def _kiss_direct():
     return lambda s: kiss.register_frame(s.points.astype(np.float64), np.zeros(0))
 
 
-def _plugin(name):
+def _plugin(name, **settings):
     def build():
         from lcr_core.registry import load_registry
 
-        return load_registry().build("odometry", {"name": name}).register_frame
+        return load_registry().build("odometry", {"name": name, **settings}).register_frame
     return build
 
 
@@ -64,9 +68,10 @@ def run(scans=None, repeats: int = 12, dense: bool = True) -> dict:
 
 
 def _run(scans, repeats: int, kiss_only: bool = False) -> dict:
-    cases = {"kiss-icp direct": _kiss_direct, "kiss_icp plugin": _plugin("kiss_icp")}
+    cases = {"kiss-icp direct": _kiss_direct, "kiss_icp plugin": _plugin("kiss_icp", plane_refine="off")}
     if not kiss_only:
-        cases.update(aloam=_plugin("aloam"), floam=_plugin("floam"))
+        cases.update({"kiss_icp plugin, plane_refine full": _plugin("kiss_icp", plane_refine="full"),
+                      "aloam": _plugin("aloam"), "floam": _plugin("floam")})
     out = {"scans": len(scans), "points_mean": float(np.mean([len(s) for s in scans]))}
     walls: dict[str, list[float]] = {name: [] for name in cases}
     cpus: dict[str, list[float]] = {name: [] for name in cases}
@@ -91,11 +96,11 @@ def _run(scans, repeats: int, kiss_only: bool = False) -> dict:
         ratios = np.array(times["kiss_icp plugin"]) / np.array(times["kiss-icp direct"])
         out[f"kiss_plugin_overhead_pct_{kind}"] = float(100 * (np.median(ratios) - 1))
     print(f"odometry on {len(scans)} scans of {out['points_mean']:.0f} points (median of {repeats} runs)")
-    print(f"{'':18s} {'ms/scan':>9s} {'cpu ms':>8s} {'Hz':>6s}")
+    print(f"{'':36s} {'ms/scan':>9s} {'cpu ms':>8s} {'Hz':>6s}")
     for name in cases:
         r = out[name]
-        print(f"{name:18s} {r['ms_per_scan']:9.1f} {r['cpu_ms_per_scan']:8.1f} {r['hz']:6.1f}")
-    print(f"kiss_icp plugin overhead: {out['kiss_plugin_overhead_pct_wall']:.1f} % wall, "
+        print(f"{name:36s} {r['ms_per_scan']:9.1f} {r['cpu_ms_per_scan']:8.1f} {r['hz']:6.1f}")
+    print(f"kiss_icp plugin (plane_refine off) overhead: {out['kiss_plugin_overhead_pct_wall']:.1f} % wall, "
           f"{out['kiss_plugin_overhead_pct_cpu']:.1f} % cpu (median of paired rounds)")
     return out
 

@@ -164,16 +164,18 @@ def _long_targets(results: dict) -> list[Target]:
 
 
 TARGETS = [
-    Target("kiss_icp plugin overhead vs kiss-icp direct (64 x 1024, 65k points)",
+    Target("kiss_icp plugin (plane_refine off) overhead vs kiss-icp direct (64 x 1024, 65k points)",
            lambda r: _get(r, "bench_odometry", "kiss_plugin_overhead_pct_wall"), "<= 10 %", lambda v: v <= 10.0, "%"),
-    Target("kiss_icp plugin overhead vs kiss-icp direct (64 x 2048, KITTI density)",
+    Target("kiss_icp plugin (plane_refine off) overhead vs kiss-icp direct (64 x 2048, KITTI density)",
            lambda r: _get(r, "bench_odometry", "dense_64x2048", "kiss_plugin_overhead_pct_wall"), "<= 10 %",
            lambda v: v <= 10.0, "%"),
     Target("kiss_icp plugin CPU-time overhead (64 x 1024)",
            lambda r: _get(r, "bench_odometry", "kiss_plugin_overhead_pct_cpu"), "reported", None, "%"),
-    Target("odometry kiss_icp per scan",
-           lambda r: _get(r, "bench_odometry", "kiss_icp plugin", "ms_per_scan"),
+    Target("odometry kiss_icp per scan (plane_refine full, the configs' setting)",
+           lambda r: _get(r, "bench_odometry", "kiss_icp plugin, plane_refine full", "ms_per_scan"),
            "<= 100 ms (10 Hz)", lambda v: v <= 100.0, "ms"),
+    Target("odometry kiss_icp per scan, plane_refine off",
+           lambda r: _get(r, "bench_odometry", "kiss_icp plugin", "ms_per_scan"), "reported", None, "ms"),
     Target("odometry aloam per scan", lambda r: _get(r, "bench_odometry", "aloam", "ms_per_scan"),
            "<= 100 ms (10 Hz)", lambda v: v <= 100.0, "ms"),
     Target("odometry floam per scan", lambda r: _get(r, "bench_odometry", "floam", "ms_per_scan"),
