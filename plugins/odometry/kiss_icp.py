@@ -56,8 +56,9 @@ class KissICPOdometry:
     featureless tunnel, and stalls the same way on every pass, which loop closing cannot see).
     `plane_refine` ("full", "rpz" or "off"): after kiss-icp's point-to-point alignment, a few
     point-to-plane steps against its local map (`plugins.odometry.plane_refine`), on at most
-    `plane_refine_points` of its registration points; they remove the tilt that point-to-point ICP
-    picks up from sparse ground rings. "off" gives kiss-icp's own poses.
+    `plane_refine_points` of its registration points; they remove the tilt and the shortened steps
+    that point-to-point ICP picks up from ground rings, which move with the car. "off" gives
+    kiss-icp's own poses.
     """
 
     def __init__(

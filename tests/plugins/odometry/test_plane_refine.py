@@ -85,6 +85,22 @@ def test_plane_refinement_removes_kiss_icps_ring_drift(sparse_drive):
     assert tilt < tilt_off / 3 and dist < dist_off / 3, runs
 
 
+def test_a_dense_sensors_steps_keep_their_length():
+    """64 beams down the same street: kiss-icp's steps fall short (0.35 m over 39 m). A refinement
+    whose robust kernel is narrow from its first iteration stays near kiss-icp's estimate (1.4 cm
+    short here, 3.4 % of every step on sim-town-00); the narrowing kernel lands on the truth."""
+    scene = furnished_street(seed=0)
+    drive = [scan_at(scene, pose_xy_yaw(1.0 * i, 0.0, 0.0), beams=64, azimuths=1024, noise=0.02, seed=i, index=i)
+             for i in range(40)]
+    ends = {}
+    for mode in ("off", "full"):
+        odo = KissICPOdometry(plane_refine=mode)
+        ends[mode] = [odo.register_frame(s).pose for s in drive][-1]
+    short_off, short = 39.0 - ends["off"][0, 3], 39.0 - ends["full"][0, 3]
+    assert abs(short) < 0.005 and abs(short) < abs(short_off) / 10, (short_off, short)
+    assert np.linalg.norm(ends["full"][1:3, 3]) < 0.02
+
+
 def test_bad_plane_refine_names_the_key():
     with pytest.raises(ConfigError, match="plane_refine"):
         KissICPOdometry(plane_refine="yaw")
