@@ -19,9 +19,10 @@ min_points: 50
 constrain_weak_axis: true
 # A few point-to-plane steps against kiss-icp's local map after its point-to-point alignment: full
 # (all six axes), rpz (roll, pitch, height) or off (kiss-icp's own poses). Point-to-point ICP on
-# sparse ground rings tilts a little at every scan: on sim-town-00 with 16 beams, odometry alone,
-# -0.058 degrees of pitch a scan and a 52 m end error after 1.7 km with off; -0.0008 degrees and
-# 3.3 m with full, for about 30 ms more a scan.
+# ground rings, which move with the car, tilts a little and falls short at every scan: odometry APE
+# over the 1.7 km of sim-town-00, 20 m with off and 0.036 m with full at 64 beams, 10.7 m and
+# 0.34 m at 16 beams (lcr sweep slam_transfer), for about 3 ms more a scan (make bench: 11.0
+# against 8.3 ms on 64 x 1024 scans).
 plane_refine: full
 plane_refine_points: 1000 # map-plane rows used, an even subsample of the registration points
 # Any other kiss-icp setting: {data|mapping|registration|adaptive_threshold: {key: value}}.
