@@ -175,10 +175,11 @@ class KissICPOdometry:
         if len(pts) < self.min_points:
             return self._coast()
         prev = np.array(self.kiss.last_pose, dtype=np.float64)
+        times = self._timestamps(pts)
         if self.plane_refine == "off":
-            _, source = self.kiss.register_frame(pts, self._timestamps(pts))
+            _, source = self.kiss.register_frame(pts, times)
         else:
-            source = self._register_refined(pts, self._timestamps(pts))
+            source = self._register_refined(pts, times)
         pose = np.array(self.kiss.last_pose, dtype=np.float64)
         deg = self._degeneracy(np.asarray(source, dtype=np.float64))
         if self.frames:

@@ -18,19 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from lcr_core import se3
 from lcr_core.nn.grid_knn import knn_within
 from plugins.odometry.pca_kernel import pca_normals_at
 
 AXES = {"rpz": (0, 1, 5), "full": (0, 1, 2, 3, 4, 5)}
-
-
-def _rotation(w: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(w))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = w / angle
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 
 
 def map_planes(map_points: np.ndarray, queries: np.ndarray, k: int, radius: float, planarity: float,
@@ -109,7 +101,7 @@ def refine_to_map(pose: np.ndarray, points: np.ndarray, map_points: np.ndarray, 
         delta[dofs] = step
         # a rotation about the sensor's position, then a translation
         T = np.eye(4)
-        T[:3, :3] = _rotation(delta[:3])
+        T[:3, :3] = se3.so3_exp(delta[:3])
         T[:3, 3] = centre + delta[3:] - T[:3, :3] @ centre
         correction = T @ correction
         centre = T[:3, :3] @ centre + T[:3, 3]
