@@ -23,6 +23,8 @@ constrain_weak_axis: true
 # over the 1.7 km of sim-town-00, 20 m with off and 0.036 m with full at 64 beams, 10.7 m and
 # 0.34 m at 16 beams (lcr sweep slam_transfer), for about 3 ms more a scan (make bench: 11.0
 # against 8.3 ms on 64 x 1024 scans).
+# The refinement's kernel was chosen on sim-town-00's first scans: that town is its tuning data; on
+# sim-town-01 (held out for it) the odometry APE is 0.27-0.36 m, where off gave 13.6-24.4 m.
 plane_refine: full
 plane_refine_points: 1000 # map-plane rows used, an even subsample of the registration points
 # Any other kiss-icp setting: {data|mapping|registration|adaptive_threshold: {key: value}}.
