@@ -131,6 +131,16 @@ def _long(results: dict, name: str, key: str):
     return _get(results, "bench_long", "configs", name, key)
 
 
+def _growth_rule(bounded: bool, keyframes) -> tuple[str, Callable[[float], bool] | None]:
+    """The growth target holds for runs of at least 1,000 keyframes: in a shorter one the budget fills
+    only part-way through (about 130 keyframes at 128 MB), so the slope still holds the filling."""
+    if not bounded:
+        return "reported (no budget)", None
+    if not keyframes or keyframes < 1000:
+        return f"reported ({keyframes or 0} keyframes; judged on runs of 1,000 or more: <= 100 MB)", None
+    return "<= 100 MB", lambda v: v <= 100.0
+
+
 def _long_targets(results: dict) -> list[Target]:
     """bench_long's rows: the targets hold for the whole 4,572-scan sequence; make bench runs its first
     600 scans (the `sequence` row says which), `python benchmarks/bench_long.py` the whole of it."""
@@ -152,8 +162,8 @@ def _long_targets(results: dict) -> list[Target]:
                        f"<= {peak:.0f} MB" if bounded else "reported (no budget)",
                        (lambda v, p=peak: v <= p) if bounded else None, "MB"),
                 Target(f"{where}: growth per 1,000 keyframes", lambda r, n=name: _long(r, n, "mb_per_1000_keyframes"),
-                       "<= 100 MB" if bounded else "reported (no budget)",
-                       (lambda v: v <= 100.0) if bounded else None, "MB")]
+                       *_growth_rule(bounded, configs[name].get("keyframes") if isinstance(configs[name], dict) else None),
+                       "MB")]
         if bounded:
             out += [Target(f"{where}: APE change from no budget", lambda r, n=name: _long(r, n, "ape_change_m"),
                            "<= 0.01 m", lambda v: v <= 0.01, "m"),

@@ -62,7 +62,7 @@ loop_closing:
   pairwise_sigmas: 0.0
   pairwise_window: 30
 system:
-  mode: sync
+  mode: threaded  # the paper's concurrent threads: tracking keeps its rate while loop closing runs; sync runs the workers inline after each keyframe (deterministic)
   max_frames: 0
   checkpoint_every: 200
   progress: true

@@ -53,13 +53,16 @@ def test_long_sequence_rows_judge_the_budgeted_runs_against_the_unbudgeted_one()
         "aloam_budget_null": free,
         "aloam_budget_128MB": {**free, "hz": 8.0, "peak_rss_mb": 700.0, "mb_per_1000_keyframes": 5.0,
                                "ape_change_m": 0.0, "same_loops_as_unbudgeted": True},
-        "aloam_lcrnet_budget_128MB": {**free, "peak_rss_mb": 1600.0, "mb_per_1000_keyframes": 120.0,
+        "aloam_lcrnet_budget_128MB": {**free, "peak_rss_mb": 1600.0, "mb_per_1000_keyframes": 120.0, "keyframes": 2286,
                                       "ape_change_m": 0.02, "same_loops_as_unbudgeted": False}}}}
     table = run_all.evaluate_targets(results)
     met = {k: v["met"] for k, v in table.items() if "memory_budget" in k}
     assert met["aloam, memory_budget=null: peak memory"] is None  # no budget: reported, not judged
     assert met["aloam, memory_budget=128MB: peak memory"] and not met["aloam, memory_budget=128MB: frames per second"]
     assert met["aloam, memory_budget=128MB: the same accepted loops as no budget"]
+    # a run of fewer than 1,000 keyframes is too short to judge growth: the budget is still filling
+    assert met["aloam, memory_budget=128MB: growth per 1,000 keyframes"] is None
+    assert "judged on runs of 1,000" in table["aloam, memory_budget=128MB: growth per 1,000 keyframes"]["target"]
     lcr = {k.split(": ")[1]: v for k, v in met.items() if k.startswith("aloam_lcrnet")}
     assert lcr == {"frames per second": True, "scans per CPU-second": None, "peak memory": False,
                    "growth per 1,000 keyframes": False, "APE change from no budget": False,

@@ -22,7 +22,8 @@ from tests.reliability.faults import DriftingOdometry, FalseLoops, FaultyRegistr
 
 CACHE = Path(__file__).resolve().parents[2] / "cache" / "sim"
 OVERRIDES = [f"dataset.cache_dir={CACHE}", "dataset.azimuths=512", "dataset.progress=false", "system.progress=false",
-             "system.checkpoint_every=0", "loop_closing.rate_hz=2.0"]
+             "system.checkpoint_every=0", "loop_closing.rate_hz=2.0",
+             "system.mode=sync"]  # the faults replace the loop closer's parts between keyframes, in one thread
 
 
 def _run(tmp_path, faults: FalseLoops | None, extra: tuple[str, ...] = ()) -> tuple[float, object, np.ndarray]:

@@ -121,7 +121,8 @@ def test_a_slam_run_gives_the_same_results_with_a_tiny_budget_and_without_one(tm
 
     common = [f"dataset.cache_dir={tmp_path / 'sim'}", "dataset.frames=80", "dataset.azimuths=512",
               "dataset.progress=false", "system.progress=false", "loop_closing.exclude_recent=8",
-              "loop_closing.rate_hz=0", "loop_closing.rho_s=0.6"]
+              "loop_closing.rate_hz=0", "loop_closing.rho_s=0.6",
+              "system.mode=sync"]  # the comparison is to the last bits: no thread timing in it
     summaries = {}
     for budget in ("null", "1MB"):
         cfg = config.compose("aloam_sc_icp", [*common, f"output_dir={tmp_path / budget}",
@@ -132,8 +133,8 @@ def test_a_slam_run_gives_the_same_results_with_a_tiny_budget_and_without_one(tm
     assert summaries["null"]["keyframe_scans"]["spilled"] == 0
     assert summaries["null"]["loops_candidates"] == summaries["1MB"]["loops_candidates"] > 0
     # Scans read back are the same arrays, so the runs agree as two runs without a budget do: to the
-    # last bits of a float at most (two `lcr slam default` runs, nothing spilled, differed by 1e-19
-    # once: threaded reductions in the libraries), and on every loop decision exactly.
+    # last bits of a float at most (two sync runs, nothing spilled, differed by 1e-19 once: threaded
+    # reductions in the libraries), and on every loop decision exactly.
     a, b = (np.loadtxt(tmp_path / budget / "poses.txt") for budget in ("null", "1MB"))
     assert a.shape == (80, 12) and np.allclose(a, b, rtol=0, atol=1e-9)
     rows = [[line.split(",")[:5] for line in (tmp_path / budget / "loops.csv").read_text().splitlines()]
