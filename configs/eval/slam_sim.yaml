@@ -10,7 +10,8 @@ dataset:
   preset: sim-town-00
   progress: false
 slam_configs: [aloam, aloam_sc_icp, floam, floam_sc_icp, kiss_icp, kiss_icp_sc_icp]
-slam_overrides: [system.progress=false, system.checkpoint_every=0]  # kiss_icp state cannot be pickled yet
+# sync: every run repeatable to the last bit, and the workers of a sweep already fill the cores
+slam_overrides: [system.progress=false, system.checkpoint_every=0, system.mode=sync]  # kiss_icp state cannot be pickled yet
 eval:
   max_frames: null
   rpe_delta: 10

@@ -9,9 +9,9 @@ axes:
     kiss_icp: ["slam_configs=[kiss_icp]"]
   loop_closing:
     none: []
-    sc_icp: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, retrieval=scan_context, registration=sc_icp,
+    sc_icp: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, system.mode=sync, retrieval=scan_context, registration=sc_icp,
       loop_closing.enabled=true]"]
-    lcrnet: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, retrieval=lcrnet, registration=lcrnet_lgr,
+    lcrnet: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, system.mode=sync, retrieval=lcrnet, registration=lcrnet_lgr,
       loop_closing.enabled=true]"]
   sequence:
     sim-town-00: [dataset.preset=sim-town-00]

@@ -9,5 +9,5 @@ axes:
     kiss_icp: ["slam_configs=[kiss_icp]"]
   loop_closing:
     none: []
-    sc_icp: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, loop_closing.exclude_recent=20, retrieval=scan_context,
+    sc_icp: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, system.mode=sync, loop_closing.exclude_recent=20, retrieval=scan_context,
       registration=sc_icp, loop_closing.enabled=true]"]

@@ -6,9 +6,9 @@ output_dir: outputs/experiments/slam_transfer_small
 overrides: [dataset.azimuths=256]
 axes:
   front_end:
-    kiss_icp: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, odometry=kiss_icp]"]
-    aloam: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, odometry=aloam]"]
-    floam: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, odometry=floam]"]
+    kiss_icp: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, system.mode=sync, odometry=kiss_icp]"]
+    aloam: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, system.mode=sync, odometry=aloam]"]
+    floam: ["slam_overrides=[system.progress=false, system.checkpoint_every=0, system.mode=sync, odometry=floam]"]
   loop_closing:
     sc_icp: ["slam_configs=[aloam_sc_icp]"]
     lcrnet: ["slam_configs=[aloam_lcrnet]"]
