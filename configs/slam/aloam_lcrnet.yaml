@@ -5,11 +5,11 @@
 # classical plugins (score: fitness). On the training sequences' calibration pairs the 0.5 m stage
 # brings the median translation error of the right pairs to 7.2 mm (11.3 mm without it) at 0.7 s a
 # pair; the same polish on 0.2 m voxels costs twice the loop-closing time.
-# The paper's score, the mean assignment score, does not separate right from wrong registrations for
-# the shipped weights (right ~0.06-0.13, wrong up to 0.12); `score: confidence` selects it.
+# The paper's score, the mean assignment score, did not separate right from wrong registrations for
+# the stage-1a weights (right ~0.06-0.13, wrong up to 0.12); `score: confidence` selects it.
 # Thresholds from `lcr calibrate --presets sim-town-00,sim-suburb-00,sim-tunnel-00 --spacing 8
 # --max-pairs 40 --exclude-recent 25 aloam_lcrnet dataset.azimuths=1024` (training sequences, the
-# shipped weights and the polish above):
+# stage-1a weights of weights/MODEL_CARD.md and the polish above):
 #   loop closing: min_score 0.4205 at precision 1.0, recall 0.90 (120 pairs, 58 right): the midpoint
 #   between the highest wrong score (0.406) and the lowest right one (0.435); 0.42 is used;
 #   relocalization (--stage relocalization --max-degeneracy 0.05): rho_r 0.4127 at precision 1.0,
@@ -17,7 +17,9 @@
 # rho_s (squared L2 on unit descriptors, 0..4): the whitened global head puts the top-1 of unrelated
 # places at about 1.1-1.7; the same command prints 1.122 at the best top-1 F1 (0.811). rho_s is kept
 # loose on purpose: every top-1 candidate is registered, and registration decides.
-# Rerun the calibration when the weights change.
+# Both thresholds score the polish's alignment (fitness), not a network output, so they are kept for
+# the shipped file, whose transfer matrix (README) accepts no false loop; rerun the calibration for
+# weights trained on other data.
 defaults:
   - base
   - odometry: aloam

@@ -1,4 +1,4 @@
-# The shipped weights/lcrnet_sim.pt, stage 1: the `small` model on simulator data, sized for a
+# Stage 1a of the shipped weights/lcrnet_sim.pt (sim_random_ft continues it): the `small` model on simulator data, sized for a
 # ~1 h run on one thread of a shared 2-core CPU. Departures from the paper's recipe, for that
 # budget: scans cropped to 50 m, epochs of 40 pairs (checkpoints every 10 steps), learning rate
 # 5e-4 for a run of only a few hundred steps (not compared with 1e-4 here), gradients clipped at 10,

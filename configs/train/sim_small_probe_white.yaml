@@ -1,4 +1,5 @@
-# The shipped global head (not in the paper): stage 2 in closed form, on sim_small_probe's data,
+# A global head for the sim_small backbone (not in the paper; the shipped file's head is sim_random_probe's,
+# the same recipe on the randomized sequences): stage 2 in closed form, on sim_small_probe's data,
 # validation seeds and selection, with no triplet steps. The NetVLAD clusters are k-means centroids
 # of the cached training features, as every probe starts, and the projection is the PCA whitening of
 # the VLAD vectors of all 1,828 cached training scans plus one copy of each at a random yaw

@@ -295,7 +295,8 @@ TRAIN_CONFIGS = sorted(p.stem for p in (Path(__file__).parents[2] / "configs" / 
 def test_every_shipped_train_config_composes_into_valid_settings(name):
     settings, model_cfg = train.settings_from_config(config.compose(name, [], group="train"))
     assert settings.strategy in train.STRATEGIES and settings.data.train
-    if name == "sim_small_probe_white":  # the shipped head's recipe (weights/MODEL_CARD.md)
+    if name == "sim_random_probe":  # the shipped head's recipe (weights/MODEL_CARD.md); init= on the command line
         assert settings.retrieval.whiten and settings.retrieval.whiten_yaw_copies == 1 and settings.retrieval.reset_head
-        assert settings.epochs == 0 and model_cfg.clusters == 32 and settings.init == "weights/lcrnet_sim.pt"
-        assert len(settings.data.train) == 6 and len(settings.data.val) == 3
+        assert settings.epochs == 0 and model_cfg.clusters == 32 and settings.init is None
+        assert len(settings.data.train) == 64 and len(settings.data.val) == 4
+        assert all(e["preset"].startswith("rand-train-") for e in settings.data.train)

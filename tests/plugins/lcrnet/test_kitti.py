@@ -32,9 +32,9 @@ def test_lcr_register_prints_the_contract_json(tiny_checkpoint, capsys):
     assert 0.0 <= out["score"] <= 1.0 and out["correspondences"] > 0 and out["seconds"] > 0
 
 
-# The shipped weights miss the target on one case by a hair with LGR alone (RRE 5.09 deg against
-# 5 deg, RTE 1.63 m); strict, so this turns red the day a better checkpoint registers it (then drop
-# the marker). With the ICP polish the SLAM configs use (icp_refine) it registers.
+# The shipped weights miss the target on one case with LGR alone: the 67 deg pair 958 -> 3854 (RRE
+# 9.5 deg against 5 deg, RTE 1.95 m); strict, so this turns red the day a better checkpoint registers
+# it (then drop the marker). With the ICP polish the SLAM configs use (icp_refine) it registers.
 _MISSED = {("LCRNetLGR", 958, False)}
 _SLAM_REGISTRATION = config.compose("aloam_lcrnet").registration  # the polish the SLAM configs use, as they set it
 _ICP = {"icp_refine": list(_SLAM_REGISTRATION.icp_refine), "icp_refine_voxel": float(_SLAM_REGISTRATION.icp_refine_voxel)}
@@ -42,7 +42,7 @@ _ICP = {"icp_refine": list(_SLAM_REGISTRATION.icp_refine), "icp_refine_voxel": f
 
 def _cases():
     return [pytest.param(plugin, source, refine, marks=pytest.mark.xfail(
-                strict=True, reason="shipped weights, LGR alone: 67 deg pair just outside RRE 5 deg (issue 6)"))
+                strict=True, reason="shipped weights, LGR alone: the 67 deg pair, RRE 9.5 deg"))
             if (plugin.__name__, source, refine) in _MISSED else pytest.param(plugin, source, refine)
             for plugin, refine in ((LCRNetLGR, False), (LCRNetRANSAC, False), (LCRNetLGR, True))
             for source in (560, 26, 958)]
