@@ -162,8 +162,7 @@ def _long_targets(results: dict) -> list[Target]:
                        f"<= {peak:.0f} MB" if bounded else "reported (no budget)",
                        (lambda v, p=peak: v <= p) if bounded else None, "MB"),
                 Target(f"{where}: growth per 1,000 keyframes", lambda r, n=name: _long(r, n, "mb_per_1000_keyframes"),
-                       *_growth_rule(bounded, configs[name].get("keyframes") if isinstance(configs[name], dict) else None),
-                       "MB")]
+                       *_growth_rule(bounded, configs[name].get("keyframes")), "MB")]
         if bounded:
             out += [Target(f"{where}: APE change from no budget", lambda r, n=name: _long(r, n, "ape_change_m"),
                            "<= 0.01 m", lambda v: v <= 0.01, "m"),
