@@ -16,3 +16,6 @@ ransac_fallback: null   # a score: below it, RANSAC over the same correspondence
 ransac_iterations: null # the fallback's samples; null: the checkpoint's model config (50000)
 parallel_scans: false   # true: the source scan prepared on a second thread (same results; for pairs,
                         # not the SLAM, where the second core prepares the next scans)
+patch_pairs: 32         # hypotheses also from every two of the 32 strongest patch pairs (0: the paper's one per patch pair)
+refine: point_to_plane  # point_to_point (the paper) | point_to_plane: then Gauss-Newton on the inliers' plane distances
+point_weight: 0.1       # share of the point distance kept in the point_to_plane steps

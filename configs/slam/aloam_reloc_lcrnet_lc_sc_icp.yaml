@@ -16,3 +16,7 @@ relocalization:
     icp_refine: [3.0, 1.5, 1.0, 0.5]
     icp_refine_voxel: 0.4
     score: fitness
+    # The paper's LGR (one hypothesis per patch pair, Kabsch refinement): the SLAM figures in the
+    # docs were measured with it, and the polish sets the accuracy here.
+    patch_pairs: 0
+    refine: point_to_point

@@ -6,6 +6,8 @@ Convention: a correspondence is (a_i, b_i) and every solver returns the 4x4 T wi
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 Tensor = torch.Tensor
@@ -113,16 +115,105 @@ def _refine(corr_a: Tensor, corr_b: Tensor, scores: Tensor, T: Tensor, threshold
     return T
 
 
+def _skew(v: Tensor) -> Tensor:
+    """(N, 3) -> (N, 3, 3) cross-product matrices: _skew(v) @ x = v x x."""
+    z = torch.zeros_like(v[:, 0])
+    return torch.stack([torch.stack([z, -v[:, 2], v[:, 1]], 1), torch.stack([v[:, 2], z, -v[:, 0]], 1),
+                        torch.stack([-v[:, 1], v[:, 0], z], 1)], 1)
+
+
+def _exp_se3(xi: Tensor) -> Tensor:
+    """4x4 pose of a small twist (rotation vector, translation), Rodrigues' formula."""
+    w, t = xi[:3], xi[3:]
+    theta = float(torch.linalg.vector_norm(w))
+    K = _skew(w[None])[0]
+    a, b = (math.sin(theta) / theta, (1 - math.cos(theta)) / theta ** 2) if theta > 1e-9 else (1.0, 0.5)
+    T = torch.eye(4, dtype=xi.dtype, device=xi.device)
+    T[:3, :3] = torch.eye(3, dtype=xi.dtype, device=xi.device) + a * K + b * (K @ K)
+    T[:3, 3] = t
+    return T
+
+
+def refine_point_to_plane(corr_a: Tensor, corr_b: Tensor, normals_b: Tensor, scores: Tensor, T: Tensor,
+                          threshold: float, iters: int = 5, point_weight: float = 0.1, kernel: float = 0.1) -> Tensor:
+    """Gauss-Newton on the correspondences within `threshold` of each other under T: the squared
+    distance of T a to the plane of b (normal `normals_b`) plus `point_weight` times the squared
+    point distance, weighted by `scores` and by a Cauchy kernel of scale `kernel` (metres) on the
+    plane distance. Two clouds sampled apart put matched points up to a voxel apart along their
+    common surface; the plane residual ignores that offset, and the small point term keeps the pose
+    fixed along surfaces that leave it free (a tunnel's axis)."""
+    dtype = torch.float64
+    a, b, n, w = corr_a.to(dtype), corr_b.to(dtype), normals_b.to(dtype), scores.to(dtype)
+    T = T.to(dtype)
+    eye3 = torch.eye(3, dtype=dtype, device=a.device)
+    for _ in range(iters):
+        p = apply(T, a)
+        m = torch.linalg.vector_norm(p - b, dim=1) < threshold
+        if int(m.sum()) < 6:
+            break
+        p, q, nm, wm = p[m], b[m], n[m], w[m]
+        J = torch.cat([torch.cross(p, nm, dim=1), nm], 1)  # d(n . (p - q)) / d(rotation, translation)
+        r = ((p - q) * nm).sum(1)
+        wm = wm / (1 + (r / kernel) ** 2)
+        A, g = (J * wm[:, None]).T @ J, (J * wm[:, None]).T @ r
+        if point_weight > 0:
+            Jp = torch.cat([-_skew(p), eye3.expand(len(p), 3, 3)], 2)  # (M, 3, 6)
+            A = A + point_weight * torch.einsum("m,mki,mkj->ij", wm, Jp, Jp)
+            g = g + point_weight * torch.einsum("m,mki,mk->i", wm, Jp, p - q)
+        xi = -torch.linalg.solve(A + 1e-9 * torch.eye(6, dtype=dtype, device=a.device), g)
+        T = _exp_se3(xi) @ T
+    return T.to(corr_a.dtype)
+
+
+def _kabsch_from_moments(W: Tensor, Sa: Tensor, Sb: Tensor, Sab: Tensor) -> Tensor:
+    """Weighted Kabsch from summed moments (H,), (H, 3), (H, 3), (H, 3, 3) = sum w, w a, w b, w a b^T."""
+    ca, cb = Sa / W[:, None], Sb / W[:, None]
+    H = Sab - W[:, None, None] * ca[:, :, None] * cb[:, None, :]
+    U, _, Vh = torch.linalg.svd(H)
+    V = Vh.transpose(1, 2)
+    d = torch.sign(torch.linalg.det(V @ U.transpose(1, 2)))
+    d = torch.where(d == 0, torch.ones_like(d), d)
+    R = V @ torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], 1)) @ U.transpose(1, 2)
+    T = torch.eye(4, dtype=W.dtype, device=W.device).repeat(len(W), 1, 1)
+    T[:, :3, :3] = R
+    T[:, :3, 3] = cb - (R @ ca[:, :, None])[:, :, 0]
+    return T
+
+
+def _patch_pair_hypotheses(src: Tensor, tgt: Tensor, w: Tensor, strongest: int) -> Tensor:
+    """Kabsch over the matches of every two of the `strongest` patch pairs (by summed score) together.
+
+    A patch spans a few metres, so its own matches pin the rotation poorly: a patch pair half of whose
+    matches are right can still give a pose too far off for its inliers to be counted. Two patches
+    metres apart pin it. Moments are summed in float64 about the matches' centroid."""
+    w = w.double()
+    centre_a = (w[..., None] * src.double()).sum((0, 1)) / w.sum().clamp_min(1e-12)
+    centre_b = (w[..., None] * tgt.double()).sum((0, 1)) / w.sum().clamp_min(1e-12)
+    a, b = src.double() - centre_a, tgt.double() - centre_b
+    W, Sa, Sb = w.sum(1), (w[..., None] * a).sum(1), (w[..., None] * b).sum(1)
+    Sab = torch.einsum("gl,gli,glj->gij", w, a, b)
+    top = torch.argsort(W, descending=True)[:strongest]
+    i, j = torch.triu_indices(len(top), len(top), 1, device=src.device)
+    i, j = top[i], top[j]
+    T = _kabsch_from_moments(W[i] + W[j], Sa[i] + Sa[j], Sb[i] + Sb[j], Sab[i] + Sab[j])
+    T[:, :3, 3] += centre_b - (T[:, :3, :3] @ centre_a[:, None])[..., 0]  # back from the centred frames
+    return T.to(src.dtype)
+
+
 def lgr(corr_a: Tensor, corr_b: Tensor, scores: Tensor, corr_patch: Tensor, inlier_threshold: float = 0.45,
-        refine_iters: int = 5, min_patch_matches: int = 3, return_inliers: bool = False
+        refine_iters: int = 5, min_patch_matches: int = 3, return_inliers: bool = False,
+        patch_pairs: int = 32, normals_b: Tensor | None = None, point_weight: float = 0.1
         ) -> tuple[Tensor, int] | tuple[Tensor, int, Tensor]:
     """Local-to-global registration.
 
-    One hypothesis per patch pair (label in `corr_patch`) with at least `min_patch_matches` matches,
-    by weighted Kabsch on that pair's matches (weights = `scores`); every hypothesis is scored by its
-    inlier count (residual < `inlier_threshold`) over all matches; the best is refined
-    `refine_iters` times by weighted Kabsch on its inliers. Returns (T (4, 4), number of inliers),
-    plus the final inlier mask (C,) when `return_inliers`. Fewer than 3 matches: identity, 0."""
+    Hypotheses: one per patch pair (label in `corr_patch`) with at least `min_patch_matches` matches,
+    by weighted Kabsch on that pair's matches (weights = `scores`), and one per two of the
+    `patch_pairs` strongest patch pairs together (0: the paper's one per patch pair only). Every
+    hypothesis is scored by its inlier count (residual < `inlier_threshold`) over all matches; the
+    best is refined `refine_iters` times by weighted Kabsch on its inliers, then, with `normals_b`
+    (the target normal at each corr_b), as many times point-to-plane (`refine_point_to_plane`).
+    Returns (T (4, 4), number of inliers), plus the final inlier mask (C,) when `return_inliers`.
+    Fewer than 3 matches: identity, 0."""
     C = corr_a.shape[0]
     eye = torch.eye(4, dtype=corr_a.dtype, device=corr_a.device)
     if C < 3:
@@ -145,11 +236,15 @@ def lgr(corr_a: Tensor, corr_b: Tensor, scores: Tensor, corr_patch: Tensor, inli
         tgt[g, r] = corr_b[idx]
         w[g, r] = scores[idx]
         hypotheses = weighted_kabsch(src, tgt, w)
+        if patch_pairs > 1 and G > 1:
+            hypotheses = torch.cat([hypotheses, _patch_pair_hypotheses(src, tgt, w, patch_pairs)])
         counts = _count_inliers(corr_a, corr_b, hypotheses, inlier_threshold)
         T = hypotheses[int(torch.argmax(counts))]
     else:
         T = weighted_kabsch(corr_a, corr_b, scores)
     T = _refine(corr_a, corr_b, scores, T, inlier_threshold, refine_iters)
+    if normals_b is not None:
+        T = refine_point_to_plane(corr_a, corr_b, normals_b, scores, T, inlier_threshold, refine_iters, point_weight)
     mask = inlier_mask(corr_a, corr_b, T, inlier_threshold)
     n = int(mask.sum())
     return (T, n, mask) if return_inliers else (T, n)
@@ -194,4 +289,5 @@ def reliability_score(scores: Tensor, inlier_mask: Tensor) -> float:
     return float(scores[mask].float().mean())
 
 
-__all__ = ["weighted_kabsch", "apply", "residuals", "inlier_mask", "lgr", "ransac", "reliability_score"]
+__all__ = ["weighted_kabsch", "apply", "residuals", "inlier_mask", "lgr", "refine_point_to_plane", "ransac",
+           "reliability_score"]

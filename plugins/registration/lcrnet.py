@@ -25,6 +25,7 @@ from plugins import lcrnet_common as common
 from plugins.registration.verification import alignment_score, degeneracy, point_to_point_information, prepare
 
 SCORES = ("confidence", "inlier_ratio", "fitness")
+REFINES = ("point_to_point", "point_to_plane")
 
 
 class _LCRNetRegistration:
@@ -153,8 +154,8 @@ class _LCRNetRegistration:
 
         return (refined, True) if score(refined) >= score(T) else (T, False)
 
-    def solve(self, corr_a: torch.Tensor, corr_b: torch.Tensor, scores: torch.Tensor, corr_patch: torch.Tensor
-              ) -> tuple[torch.Tensor, torch.Tensor]:
+    def solve(self, corr_a: torch.Tensor, corr_b: torch.Tensor, scores: torch.Tensor, corr_patch: torch.Tensor,
+              target: common.ScanEntry) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError
 
     @torch.no_grad()
@@ -198,7 +199,7 @@ class _LCRNetRegistration:
         """One estimator's pose over the dense correspondences, ICP-polished and scored (timings keyed
         solver{tag}, icp_refine{tag})."""
         t0 = time.perf_counter()
-        T_t, mask = solve(out["corr_a"], out["corr_b"], out["corr_scores"], out["corr_patch"])
+        T_t, mask = solve(out["corr_a"], out["corr_b"], out["corr_scores"], out["corr_patch"], fb)
         timings[f"solver{tag}"] = time.perf_counter() - t0
         T = T_t.double().cpu().numpy()
         T = se3.make(se3.orthonormalize(T[:3, :3]), T[:3, 3])
@@ -214,7 +215,7 @@ class _LCRNetRegistration:
                  "fitness": extras["aligned_score"]}[self.score_kind]
         return {"T": T, "score": score, "inliers": inliers, "solver": solver, "extras": extras}
 
-    def _ransac(self, corr_a, corr_b, scores, corr_patch):
+    def _ransac(self, corr_a, corr_b, scores, corr_patch, target=None):
         """RANSAC over the dense correspondences (`lcrnet_ransac`'s estimator, `lcrnet_lgr`'s fallback)."""
         T, _, mask = solvers.ransac(corr_a, corr_b, threshold=self.ransac_threshold,
                                     iterations=self.ransac_iterations, seed=self.seed, return_inliers=True)
@@ -245,6 +246,12 @@ class LCRNetLGR(_LCRNetRegistration):
     patch pair, the one with most inliers refined on its inliers).
 
     inlier_threshold / refine_iters: null takes the checkpoint's model config.
+    patch_pairs: hypotheses also from every two of this many strongest patch pairs together (0: the
+    paper's one hypothesis per patch pair; `solvers.lgr`).
+    refine: point_to_point (the paper: weighted Kabsch on the inliers) | point_to_plane (then as many
+    Gauss-Newton steps on the same inliers' distances to the target's surface, normals from the
+    level-0 points; still the network's correspondences only, no re-association).
+    point_weight: the share of the point distance kept in the point_to_plane steps.
     overlap_distance: metres within which aligned points count as overlapping (degeneracy, fitness).
     max_range: metres, points farther away horizontally are dropped before encoding (null: keep all).
     score: confidence (the paper's: mean assignment score of the final inliers) | inlier_ratio
@@ -278,7 +285,12 @@ class LCRNetLGR(_LCRNetRegistration):
                  icp_refine: list[float] = [],  # noqa: B006 (a config default)
                  icp_refine_voxel: float | None = None, ransac_fallback: float | None = None,
                  ransac_iterations: int | None = None, seed: int = 0, parallel_scans: bool = False,
-                 icp_refine_max_shift: float = 0.0) -> None:
+                 icp_refine_max_shift: float = 0.0, patch_pairs: int = 32, refine: str = "point_to_plane",
+                 point_weight: float = 0.1) -> None:
+        if refine not in REFINES or patch_pairs < 0 or point_weight < 0:
+            raise ConfigError(f"lcrnet_lgr: refine must be one of {', '.join(REFINES)} (got {refine!r}), "
+                              f"patch_pairs >= 0 (got {patch_pairs}), point_weight >= 0 (got {point_weight})")
+        self.patch_pairs, self.refine, self.point_weight = int(patch_pairs), refine, float(point_weight)
         self._setup(checkpoint, device, threads, overlap_distance, normal_radius, max_range, cache_size, score,
                     icp_refine, icp_refine_voxel, parallel_scans, icp_refine_max_shift)
         cfg = self._model.config
@@ -296,10 +308,16 @@ class LCRNetLGR(_LCRNetRegistration):
                               f"refine_iters >= 0 (got {self.refine_iters}), min_patch_matches >= 3 "
                               f"(got {min_patch_matches})")
 
-    def solve(self, corr_a, corr_b, scores, corr_patch):
+    def solve(self, corr_a, corr_b, scores, corr_patch, target):
+        normals = None
+        if self.refine == "point_to_plane":
+            _, tree, level0_normals = self._geometry(target)
+            _, idx = tree.query(corr_b.detach().double().cpu().numpy())  # corr_b are level-0 points
+            normals = torch.as_tensor(level0_normals[idx], dtype=corr_b.dtype, device=corr_b.device)
         T, _, mask = solvers.lgr(corr_a, corr_b, scores, corr_patch, inlier_threshold=self.inlier_threshold,
                                  refine_iters=self.refine_iters, min_patch_matches=self.min_patch_matches,
-                                 return_inliers=True)
+                                 return_inliers=True, patch_pairs=self.patch_pairs, normals_b=normals,
+                                 point_weight=self.point_weight)
         return T, mask
 
 
@@ -327,5 +345,5 @@ class LCRNetRANSAC(_LCRNetRegistration):
             raise ConfigError(f"lcrnet_ransac: threshold must be > 0 (got {self.ransac_threshold}) and iterations "
                               f">= 1 (got {self.ransac_iterations})")
 
-    def solve(self, corr_a, corr_b, scores, corr_patch):
+    def solve(self, corr_a, corr_b, scores, corr_patch, target):
         return self._ransac(corr_a, corr_b, scores, corr_patch)

@@ -7,7 +7,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from lcr_core.geometry.solvers import inlier_mask, lgr, ransac, reliability_score, weighted_kabsch
+from lcr_core.geometry.solvers import (inlier_mask, lgr, ransac, refine_point_to_plane, reliability_score,
+                                      weighted_kabsch)
 
 
 def _random_T(seed: int, dtype=torch.float64) -> torch.Tensor:
@@ -97,6 +98,73 @@ def test_lgr_degenerate_inputs():
     a = torch.randn(20, 3) * 5
     est, n = lgr(a, _apply(T, a), torch.ones(20), torch.arange(20))
     assert n == 20 and (est - T).abs().max() < 1e-4
+
+
+def _yaw_pose(deg: float, t: list[float]) -> torch.Tensor:
+    T = torch.eye(4)
+    T[:3, :3] = torch.tensor(Rotation.from_euler("z", deg, degrees=True).as_matrix(), dtype=torch.float32)
+    T[:3, 3] = torch.tensor(t)
+    return T
+
+
+def _rre_rte(est: torch.Tensor, T: torch.Tensor) -> tuple[float, float]:
+    R = (est[:3, :3].T @ T[:3, :3]).double()
+    return float(np.degrees(np.arccos(np.clip((float(torch.trace(R)) - 1) / 2, -1, 1)))), float((est - T)[:3, 3].norm())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lgr_patch_pair_hypotheses_find_the_pose_no_single_patch_gives(seed):
+    """Twelve right patch pairs, 3 m across, with half their matches metres off (local mismatches),
+    and five clean patch pairs of one wrong pose: no single right patch pins the rotation well enough
+    for its inliers to be counted, so the paper's LGR takes the wrong structure; two right patches
+    tens of metres apart pin it."""
+    g = torch.Generator().manual_seed(seed)
+    T, wrong_pose = _yaw_pose(67.0, [-5.0, 5.0, 0.0]), _yaw_pose(80.0, [3.0, -2.0, 0.0])
+    a, b, patch = [], [], []
+    for k in range(17):
+        centre = (torch.rand(3, generator=g) - 0.5) * torch.tensor([60.0, 60.0, 4.0])
+        pa = centre + (torch.rand(20, 3, generator=g) - 0.5) * 3.0
+        if k < 12:
+            off = (torch.rand(20, 3, generator=g) - 0.5) * 2.4 * (torch.rand(20, 1, generator=g) < 0.5)
+            pb = _apply(T, pa) + off
+        else:
+            pb = _apply(wrong_pose, pa) + torch.randn(20, 3, generator=g) * 0.05
+        a.append(pa), b.append(pb), patch.append(torch.full((20,), k))
+    a, b, patch = torch.cat(a), torch.cat(b), torch.cat(patch)
+    scores = torch.ones(len(a))
+    paper_rre, _ = _rre_rte(lgr(a, b, scores, patch, patch_pairs=0)[0], T)
+    rre, rte = _rre_rte(lgr(a, b, scores, patch, patch_pairs=32)[0], T)
+    assert paper_rre > 5.0
+    assert rre < 0.2 and rte < 0.05
+
+
+def test_point_to_plane_refinement_ignores_offsets_along_the_surfaces():
+    """Matches on a ground plane and three walls, each b sampled 0.1 m off along its own surface (two
+    scans' samplings of one surface): point-to-point Kabsch follows the offsets, the plane distances
+    do not."""
+    g = torch.Generator().manual_seed(0)
+    T = _yaw_pose(30.0, [2.0, -1.0, 0.3])
+    planes = [  # (normal, point on the plane, two in-plane directions)
+        ([0.0, 0.0, 1.0], [0.0, 0.0, -1.8], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]),
+        ([1.0, 0.0, 0.0], [12.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]),
+        ([0.0, 1.0, 0.0], [0.0, -9.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]),
+        ([0.7071, 0.7071, 0.0], [-10.0, -10.0, 0.0], [0.7071, -0.7071, 0.0], [0.0, 0.0, 1.0]),
+    ]
+    a, b, normals = [], [], []
+    for n, p0, u, v in planes:
+        n, p0, u, v = (torch.tensor(x) for x in (n, p0, u, v))
+        st = (torch.rand(300, 2, generator=g) - 0.5) * 16.0
+        pa = p0 + st[:, :1] * u + st[:, 1:] * v
+        shifted = pa + 0.1 * u + 0.05 * v + (torch.rand(300, 1, generator=g) - 0.5) * 0.1 * u
+        a.append(pa), b.append(_apply(T, shifted)), normals.append((T[:3, :3] @ n).expand(300, 3))
+    a, b, normals = torch.cat(a), torch.cat(b), torch.cat(normals)
+    scores = torch.ones(len(a))
+    start = weighted_kabsch(a, b, scores)
+    assert _rre_rte(start, T)[1] > 0.03
+    rre, rte = _rre_rte(refine_point_to_plane(a, b, normals, scores, start, threshold=0.45, point_weight=0.0), T)
+    assert rte < 0.005 and rre < 0.02
+    est = lgr(a, b, scores, torch.arange(len(a)) // 50, normals_b=normals, point_weight=0.0)[0]
+    assert _rre_rte(est, T)[1] < 0.01
 
 
 def test_ransac_recovers_transform_with_60_percent_outliers_and_is_deterministic():

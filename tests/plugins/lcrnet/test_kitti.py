@@ -19,8 +19,6 @@ WEIGHTS = ROOT / "weights" / "lcrnet_sim.pt"
 pytestmark = pytest.mark.skipif(not (DATA / "pairs.txt").exists(), reason=f"{DATA} is absent")
 
 
-
-
 def test_lcr_register_prints_the_contract_json(tiny_checkpoint, capsys):
     source, target, _ = kitti_loops.pairs()[0]
     rc = cli.main(["register", str(DATA / f"{source:06d}.npy"), str(DATA / f"{target:06d}.npy"),
@@ -32,18 +30,12 @@ def test_lcr_register_prints_the_contract_json(tiny_checkpoint, capsys):
     assert 0.0 <= out["score"] <= 1.0 and out["correspondences"] > 0 and out["seconds"] > 0
 
 
-# The shipped weights miss the target on one case with LGR alone: the 67 deg pair 958 -> 3854 (RRE
-# 9.5 deg against 5 deg, RTE 1.95 m); strict, so this turns red the day a better checkpoint registers
-# it (then drop the marker). With the ICP polish the SLAM configs use (icp_refine) it registers.
-_MISSED = {("LCRNetLGR", 958, False)}
 _SLAM_REGISTRATION = config.compose("aloam_lcrnet").registration  # the polish the SLAM configs use, as they set it
 _ICP = {"icp_refine": list(_SLAM_REGISTRATION.icp_refine), "icp_refine_voxel": float(_SLAM_REGISTRATION.icp_refine_voxel)}
 
 
 def _cases():
-    return [pytest.param(plugin, source, refine, marks=pytest.mark.xfail(
-                strict=True, reason="shipped weights, LGR alone: the 67 deg pair, RRE 9.5 deg"))
-            if (plugin.__name__, source, refine) in _MISSED else pytest.param(plugin, source, refine)
+    return [pytest.param(plugin, source, refine)
             for plugin, refine in ((LCRNetLGR, False), (LCRNetRANSAC, False), (LCRNetLGR, True))
             for source in (560, 26, 958)]
 
@@ -57,6 +49,9 @@ def test_trained_weights_register_the_kitti_loops(plugin, source, refine):
     result = reg.register(kitti_loops.scan(source), kitti_loops.scan(target))
     rre, rte = se3.rotation_error_deg(result.transform, truth), se3.translation_error(result.transform, truth)
     assert rre < 5.0 and rte < 2.0, f"{source}->{target}: RRE {rre:.2f} deg, RTE {rte:.2f} m"
+    exact = next(p[2] for p in kitti_loops.pairs("pairs_refined.txt") if p[0] == source)
+    rre, rte = se3.rotation_error_deg(result.transform, exact), se3.translation_error(result.transform, exact)
     if refine:  # centimetres, against the ICP-refined ground truth (raw KITTI poses are ~0.5 m off)
-        exact = next(p[2] for p in kitti_loops.pairs("pairs_refined.txt") if p[0] == source)
-        assert se3.translation_error(result.transform, exact) < 0.1, source
+        assert rte < 0.1, source
+    elif plugin is LCRNetLGR:  # the model card's target for LGR alone
+        assert rre <= 1.0 and rte <= 0.2, f"{source}->{target}: RRE {rre:.2f} deg, RTE {rte:.3f} m (refined truth)"

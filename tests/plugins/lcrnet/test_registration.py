@@ -97,6 +97,10 @@ def test_inlier_ratio_score(tiny_checkpoint, shifted):
     assert result.score == pytest.approx(result.inliers / result.correspondences)
     with pytest.raises(ConfigError, match="score"):
         LCRNetLGR(checkpoint=tiny_checkpoint, score="overlap")
+    with pytest.raises(ConfigError, match="refine must be one of point_to_point, point_to_plane .got 'icp'"):
+        LCRNetLGR(checkpoint=tiny_checkpoint, refine="icp")
+    with pytest.raises(ConfigError, match="patch_pairs >= 0"):
+        LCRNetLGR(checkpoint=tiny_checkpoint, patch_pairs=-1)
 
 
 def test_fitness_score_rates_the_alignment_not_the_matches(tiny_checkpoint, shifted):
@@ -111,7 +115,7 @@ def test_fitness_score_rates_the_alignment_not_the_matches(tiny_checkpoint, shif
 
 def _solving_to(transform: np.ndarray):
     """A `solve` that returns a fixed pose, standing in for a network estimate of known error."""
-    def solve(corr_a, corr_b, scores, corr_patch):
+    def solve(corr_a, corr_b, scores, corr_patch, target):
         return torch.as_tensor(transform), torch.ones(len(corr_a), dtype=torch.bool)
     return solve
 
