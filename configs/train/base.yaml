@@ -67,6 +67,10 @@ data:
   min_time_gap: 50.0
   loop_fraction: 0.5
   val_pairs: 16
+  # Sequences evaluated with every validation, as report_* columns of epochs.csv, and never used to
+  # choose best.pt: held-out sequences may go here (and only here).
+  report: []
+  report_pairs: 16
   overlap_radius: 30.0
   positive_overlap: 0.3
   negative_distance: 50.0

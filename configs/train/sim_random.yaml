@@ -95,6 +95,13 @@ data:
     - {preset: rand-train-61, stride: 6}
     - {preset: rand-train-62, stride: 6}
     - {preset: rand-train-63, stride: 6}
+  # reported at every validation, never chosen on: one sequence per held-out factor (sensor; sensor
+  # and world; sensor and revisit), the columns of `lcr sweep generalization`
+  report:
+    - {preset: rand-heldout-0, stride: 12}
+    - {preset: rand-heldout-5, stride: 12}
+    - {preset: rand-heldout-10, stride: 12}
+  report_pairs: 24
   val:
     - {preset: rand-val-0, stride: 12}
     - {preset: rand-val-1, stride: 12}

@@ -35,6 +35,9 @@ CACHE_VERSION = 1
 class DataSettings:
     train: list = field(default_factory=list)
     val: list = field(default_factory=list)
+    # Evaluated with every validation and written beside it (`report_*` columns), never used to
+    # choose best.pt: the place for held-out sequences.
+    report: list = field(default_factory=list)
     cache_dir: str = "cache/train"
     stride: int = 5  # default per source
     max_range: float | None = None
@@ -47,6 +50,7 @@ class DataSettings:
     min_time_gap: float = 50.0
     loop_fraction: float | None = 0.5  # share of loop pairs per epoch; None: as mined
     val_pairs: int = 16
+    report_pairs: int = 16
     # retrieval
     overlap_radius: float = 30.0
     positive_overlap: float = 0.3

@@ -125,15 +125,24 @@ class Trainer(DataMixin, ProbeMixin, CheckpointMixin):
 
     # ---- validation
     def validate(self) -> dict:
+        """Metrics of data.val (they choose best.pt), then of data.report as `report_*` (never chosen on)."""
+        metrics = self._evaluate(self.val_seqs, self.val_rows, self.val_places, "val")
+        if self.report_seqs:
+            report = self._evaluate(self.report_seqs, self.report_rows, self.report_places, "report")
+            metrics.update({f"report_{k}": v for k, v in report.items()})
+        return metrics
+
+    def _evaluate(self, seqs, rows, places, split: str) -> dict:
         metrics: dict = {}
-        if self.val_rows is not None and self.s.strategy != "linear_probe":
-            metrics.update(validate_registration(self.model, self.val_seqs, self.val_pairs, self.val_rows,
-                                                 self.dist.device))
-        if self.val_places is not None:
-            if self.s.strategy == "linear_probe" and self.val_features is None:
-                self.val_features = encoder_features(self.model, self.val_places, self.val_scans, self.dist.device)
-            metrics.update(validate_retrieval(self.model, self.val_places, self.val_scans, self.s.data.min_time_gap,
-                                              self.dist.device, self.val_features))
+        dev = self.dist.device
+        if rows is not None and self.s.strategy != "linear_probe":
+            metrics.update(validate_registration(self.model, seqs, getattr(self, f"{split}_pairs"), rows, dev))
+        if places is not None:
+            scans = getattr(self, f"{split}_scans")
+            if self.s.strategy == "linear_probe" and getattr(self, f"{split}_features") is None:
+                setattr(self, f"{split}_features", encoder_features(self.model, places, scans, dev))
+            metrics.update(validate_retrieval(self.model, places, scans, self.s.data.min_time_gap, dev,
+                                              getattr(self, f"{split}_features")))
         return metrics
 
     def _validate_start(self) -> None:

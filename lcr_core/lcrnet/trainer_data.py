@@ -41,6 +41,16 @@ class DataMixin:
             if self.s.strategy != "registration":
                 self.val_places = td.place_index(self.val_seqs, d)
                 self.val_scans = retrieval_val_scans(self.val_places, d.val_scans)
+        self.report_seqs = td.prepare_all(d.report, d, say) if self.s.validate else []
+        self.report_rows, self.report_places = None, None
+        if self.report_seqs:
+            self.report_pairs = td.registration_pairs(self.report_seqs, d)
+            self.report_rows = td.fixed_subset(self.report_pairs, d.report_pairs, self.s.seed) \
+                if len(self.report_pairs) else None
+            if self.s.strategy != "registration":
+                self.report_places = td.place_index(self.report_seqs, d)
+                self.report_scans = retrieval_val_scans(self.report_places, d.val_scans)
+        self.report_features = None
         self.val_features = None  # linear_probe: the frozen encoder's features of the validation scans
         self.ema: dict[str, torch.Tensor] | None = None  # linear_probe: the head's averaged weights
 

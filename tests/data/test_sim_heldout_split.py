@@ -1,5 +1,5 @@
 """The held-out split of the randomized sequences is enforced: `lcr train` and `lcr calibrate`
-refuse held-out sequences before anything is rendered."""
+refuse held-out sequences before anything is rendered (training may only report on them)."""
 
 from __future__ import annotations
 
@@ -17,6 +17,12 @@ def test_train_refuses_a_held_out_entry(key):
     cfg = config.compose("sim_random", [f"data.{key}={entries}"], group="train")
     with pytest.raises(ConfigError, match=rf"train\.data\.{key}\[1\].*'rand-heldout-4' is a held-out sequence"):
         settings_from_config(cfg)
+
+
+def test_held_out_sequences_may_be_reported_on_during_training():
+    cfg = config.compose("sim_random", ["data.report=[{preset: rand-heldout-4, stride: 6}]"], group="train")
+    settings, _ = settings_from_config(cfg)  # data.report never chooses best.pt (test_train.py)
+    assert settings.data.report[0]["preset"] == "rand-heldout-4"
 
 
 def test_train_cli_stops_with_one_line(tmp_path, capsys):

@@ -117,6 +117,21 @@ def test_registration_learns_logs_and_resumes_an_interrupted_run_exactly(folder,
     assert json.loads((out / "summary.json").read_text())["best_epoch"] in (1, 2)
 
 
+def test_report_sequences_are_evaluated_beside_validation_and_never_choose_best(folder, tmp_path):
+    from lcr_core.lcrnet.validation import selection_key
+
+    src = f"[{{kitti: {folder}, sequence: '00', stride: 1}}]"
+    out = tmp_path / "report"
+    train.train(compose(folder, out, "epochs=1", f"data.report={src}", "data.report_pairs=2"), log=lambda *_: None)
+    epoch = rows(out / "epochs.csv")[0]
+    # the same two pairs as data.val through the same path: the same figures, under report_*
+    for key in ("rr", "rre", "rte"):
+        assert epoch[f"report_{key}"] == epoch[key], key
+    metrics = {"rr": 50.0, "rte": 0.3}
+    assert selection_key("registration", {**metrics, "report_rr": 100.0, "report_rte": 0.01}) == \
+        selection_key("registration", metrics)
+
+
 def _params(path: Path) -> dict[str, torch.Tensor]:
     return torch.load(path, weights_only=True)["state_dict"]
 
