@@ -7,8 +7,8 @@
 # held-out split stays unseen. The global head comes along frozen; stage 2 (a probe) follows.
 #
 # The shipped weights/lcrnet_sim.pt holds this run's step 3,600 (epoch 8) with sim_random_probe's head.
-# On two shared cores a step takes 1.2 s on an idle core and up to 5 s when other jobs share it;
-# `resume_from` continues from the committed training state when output_dir has none:
+# On two shared cores a step takes 0.75-1.2 s on an idle core and up to 5 s when other jobs share it;
+# `resume_from` continues from the committed training state (step 13,000) when output_dir has none:
 #   lcr train sim_random_ft resume=true
 # `init` is the shipped file, which already holds this run's first 3,600 steps: to repeat the recipe
 # from its start, pass the stage-1a file (sim_small's epoch 22 with its head) as init, e.g.
