@@ -7,8 +7,14 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from lcr_core.geometry.solvers import (inlier_mask, lgr, ransac, refine_point_to_plane, reliability_score,
-                                      weighted_kabsch)
+from lcr_core.geometry.solvers import (
+    inlier_mask,
+    lgr,
+    ransac,
+    refine_point_to_plane,
+    reliability_score,
+    weighted_kabsch,
+)
 
 
 def _random_T(seed: int, dtype=torch.float64) -> torch.Tensor:
