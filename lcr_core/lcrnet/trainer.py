@@ -21,7 +21,7 @@ from lcr_core.lcrnet.train_distributed import _barrier, setup_distributed
 from lcr_core.lcrnet.train_items import _worker_init
 from lcr_core.lcrnet.train_settings import TrainSettings, loss_config
 from lcr_core.lcrnet.train_steps import JointStep, ProbeStep, RegistrationStep
-from lcr_core.lcrnet.trainer_data import DataMixin
+from lcr_core.lcrnet.trainer_data import DataMixin, EvalSplit
 from lcr_core.lcrnet.trainer_probe import ProbeMixin
 from lcr_core.lcrnet.validation import (
     encoder_features,
@@ -126,23 +126,21 @@ class Trainer(DataMixin, ProbeMixin, CheckpointMixin):
     # ---- validation
     def validate(self) -> dict:
         """Metrics of data.val (they choose best.pt), then of data.report as `report_*` (never chosen on)."""
-        metrics = self._evaluate(self.val_seqs, self.val_rows, self.val_places, "val")
-        if self.report_seqs:
-            report = self._evaluate(self.report_seqs, self.report_rows, self.report_places, "report")
-            metrics.update({f"report_{k}": v for k, v in report.items()})
+        metrics = self._evaluate(self.val_split)
+        if self.report_split.seqs:
+            metrics.update({f"report_{k}": v for k, v in self._evaluate(self.report_split).items()})
         return metrics
 
-    def _evaluate(self, seqs, rows, places, split: str) -> dict:
+    def _evaluate(self, split: EvalSplit) -> dict:
         metrics: dict = {}
         dev = self.dist.device
-        if rows is not None and self.s.strategy != "linear_probe":
-            metrics.update(validate_registration(self.model, seqs, getattr(self, f"{split}_pairs"), rows, dev))
-        if places is not None:
-            scans = getattr(self, f"{split}_scans")
-            if self.s.strategy == "linear_probe" and getattr(self, f"{split}_features") is None:
-                setattr(self, f"{split}_features", encoder_features(self.model, places, scans, dev))
-            metrics.update(validate_retrieval(self.model, places, scans, self.s.data.min_time_gap, dev,
-                                              getattr(self, f"{split}_features")))
+        if split.rows is not None and self.s.strategy != "linear_probe":
+            metrics.update(validate_registration(self.model, split.seqs, split.pairs, split.rows, dev))
+        if split.places is not None:
+            if self.s.strategy == "linear_probe" and split.features is None:
+                split.features = encoder_features(self.model, split.places, split.scans, dev)
+            metrics.update(validate_retrieval(self.model, split.places, split.scans, self.s.data.min_time_gap, dev,
+                                              split.features))
         return metrics
 
     def _validate_start(self) -> None:
@@ -207,7 +205,7 @@ class Trainer(DataMixin, ProbeMixin, CheckpointMixin):
                 self._init_whitening()
             if s.retrieval.ema and self.ema is None:
                 self.ema = {k: p.detach().clone() for k, p in self.model.global_head.named_parameters()}
-            if s.validate and self.val_places is not None and not st.epochs:
+            if s.validate and self.val_split.places is not None and not st.epochs:
                 self._validate_start()
         started = time.perf_counter()
         seconds0 = st.seconds

@@ -3,6 +3,8 @@ validation subsets, and each epoch's order and Dataset."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -12,6 +14,18 @@ from lcr_core.lcrnet.train_items import PairItems, ProbeItems, TripletItems
 from lcr_core.lcrnet.validation import retrieval_val_scans
 
 
+@dataclass
+class EvalSplit:
+    """Sequences measured at each validation: data.val (chooses best.pt) or data.report."""
+
+    seqs: list
+    pairs: td.PairSet | None = None
+    rows: np.ndarray | None = None  # the fixed registration pairs (rows of `pairs`)
+    places: td.PlaceIndex | None = None
+    scans: np.ndarray | None = None  # retrieval scans (global ids in `places`)
+    features: list[torch.Tensor] | None = None  # linear_probe: the frozen encoder's features of `scans`
+
+
 class DataMixin:
     """Trainer methods for its data; they use the Trainer's `s`, `dist`, `log` and `model_cfg`."""
 
@@ -19,7 +33,6 @@ class DataMixin:
         d = self.s.data
         say = self.log if self.dist.main else None
         self.train_seqs = td.prepare_all(d.train, d, say)
-        self.val_seqs = td.prepare_all(d.val, d, say) if self.s.validate else []
         if self.s.strategy == "registration":
             self.pairs = td.registration_pairs(self.train_seqs, d)
             if not len(self.pairs):
@@ -33,26 +46,22 @@ class DataMixin:
             if not len(self.anchors):
                 raise DataError(f"train: no scan of data.train has a positive (overlap > {d.positive_overlap})")
             self.log(f"train: {len(self.places.scans)} scans, {len(self.anchors)} with positives")
-        self.val_rows = None
-        self.val_places = None
-        if self.val_seqs:
-            self.val_pairs = td.registration_pairs(self.val_seqs, d)
-            self.val_rows = td.fixed_subset(self.val_pairs, d.val_pairs, self.s.seed) if len(self.val_pairs) else None
-            if self.s.strategy != "registration":
-                self.val_places = td.place_index(self.val_seqs, d)
-                self.val_scans = retrieval_val_scans(self.val_places, d.val_scans)
-        self.report_seqs = td.prepare_all(d.report, d, say) if self.s.validate else []
-        self.report_rows, self.report_places = None, None
-        if self.report_seqs:
-            self.report_pairs = td.registration_pairs(self.report_seqs, d)
-            self.report_rows = td.fixed_subset(self.report_pairs, d.report_pairs, self.s.seed) \
-                if len(self.report_pairs) else None
-            if self.s.strategy != "registration":
-                self.report_places = td.place_index(self.report_seqs, d)
-                self.report_scans = retrieval_val_scans(self.report_places, d.val_scans)
-        self.report_features = None
-        self.val_features = None  # linear_probe: the frozen encoder's features of the validation scans
+        self.val_split = self._eval_split(d.val, d.val_pairs)
+        self.report_split = self._eval_split(d.report, d.report_pairs)
         self.ema: dict[str, torch.Tensor] | None = None  # linear_probe: the head's averaged weights
+
+    def _eval_split(self, entries, pairs: int) -> EvalSplit:
+        """The sequences of data.val or data.report, read only when validating, with their fixed
+        registration pairs and (strategies with a global head) their retrieval scans."""
+        d = self.s.data
+        split = EvalSplit(td.prepare_all(entries, d, self.log if self.dist.main else None) if self.s.validate else [])
+        if split.seqs:
+            split.pairs = td.registration_pairs(split.seqs, d)
+            split.rows = td.fixed_subset(split.pairs, pairs, self.s.seed) if len(split.pairs) else None
+            if self.s.strategy != "registration":
+                split.places = td.place_index(split.seqs, d)
+                split.scans = retrieval_val_scans(split.places, d.val_scans)
+        return split
 
     # ---- epoch contents
     def _order(self, epoch: int) -> np.ndarray:
