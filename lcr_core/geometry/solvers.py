@@ -13,6 +13,16 @@ import torch
 Tensor = torch.Tensor
 
 
+def _proper_rotation(H: Tensor) -> Tensor:
+    """(B, 3, 3) rotations best aligning cross-covariances H = sum w (a - ca)(b - cb)^T: the sign of the
+    last singular direction is chosen so that the result is a rotation, never a reflection."""
+    U, _, Vh = torch.linalg.svd(H)
+    V = Vh.transpose(1, 2)
+    d = torch.sign(torch.linalg.det(V @ U.transpose(1, 2)))
+    d = torch.where(d == 0, torch.ones_like(d), d)
+    return V @ torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], 1)) @ U.transpose(1, 2)
+
+
 def weighted_kabsch(src: Tensor, tgt: Tensor, weights: Tensor | None = None, eps: float = 1e-8) -> Tensor:
     """Weighted least-squares rigid transform, batched: src, tgt (B, N, 3), weights (B, N) -> (B, 4, 4).
 
@@ -33,12 +43,7 @@ def weighted_kabsch(src: Tensor, tgt: Tensor, weights: Tensor | None = None, eps
     c_src = (w[:, :, None] * src).sum(1)
     c_tgt = (w[:, :, None] * tgt).sum(1)
     H = torch.bmm((w[:, :, None] * (src - c_src[:, None])).transpose(1, 2), tgt - c_tgt[:, None]).double()
-    U, _, Vh = torch.linalg.svd(H)
-    V = Vh.transpose(1, 2)
-    d = torch.sign(torch.linalg.det(V @ U.transpose(1, 2)))
-    d = torch.where(d == 0, torch.ones_like(d), d)
-    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], 1))
-    R = (V @ D @ U.transpose(1, 2)).to(src.dtype)
+    R = _proper_rotation(H).to(src.dtype)
     t = c_tgt - (R @ c_src[:, :, None])[:, :, 0]
     T = torch.eye(4, dtype=src.dtype, device=src.device).repeat(B, 1, 1)
     T[:, :3, :3] = R
@@ -168,12 +173,7 @@ def refine_point_to_plane(corr_a: Tensor, corr_b: Tensor, normals_b: Tensor, sco
 def _kabsch_from_moments(W: Tensor, Sa: Tensor, Sb: Tensor, Sab: Tensor) -> Tensor:
     """Weighted Kabsch from summed moments (H,), (H, 3), (H, 3), (H, 3, 3) = sum w, w a, w b, w a b^T."""
     ca, cb = Sa / W[:, None], Sb / W[:, None]
-    H = Sab - W[:, None, None] * ca[:, :, None] * cb[:, None, :]
-    U, _, Vh = torch.linalg.svd(H)
-    V = Vh.transpose(1, 2)
-    d = torch.sign(torch.linalg.det(V @ U.transpose(1, 2)))
-    d = torch.where(d == 0, torch.ones_like(d), d)
-    R = V @ torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], 1)) @ U.transpose(1, 2)
+    R = _proper_rotation(Sab - W[:, None, None] * ca[:, :, None] * cb[:, None, :])
     T = torch.eye(4, dtype=W.dtype, device=W.device).repeat(len(W), 1, 1)
     T[:, :3, :3] = R
     T[:, :3, 3] = cb - (R @ ca[:, :, None])[:, :, 0]
