@@ -171,6 +171,7 @@ class DenseMatchingHead(nn.Module):
             "corr_scores": dense[k, i, j].exp(),
             "corr_patch": k,
             "corr_index_a": patches_a[ia[k], i],  # each dense pair's point in points_a
+            "corr_index_b": patches_b[ib[k], j],  # and in points_b
         }
 
 

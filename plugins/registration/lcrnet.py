@@ -154,8 +154,9 @@ class _LCRNetRegistration:
 
         return (refined, True) if score(refined) >= score(T) else (T, False)
 
-    def solve(self, corr_a: torch.Tensor, corr_b: torch.Tensor, scores: torch.Tensor, corr_patch: torch.Tensor,
-              target: common.ScanEntry) -> tuple[torch.Tensor, torch.Tensor]:
+    def solve(self, out: dict, target: common.ScanEntry) -> tuple[torch.Tensor, torch.Tensor]:
+        """(T (4, 4), inlier mask) from the matching output `out` (`LCRNet.match`); `target` is the
+        target scan's entry."""
         raise NotImplementedError
 
     @torch.no_grad()
@@ -199,7 +200,7 @@ class _LCRNetRegistration:
         """One estimator's pose over the dense correspondences, ICP-polished and scored (timings keyed
         solver{tag}, icp_refine{tag})."""
         t0 = time.perf_counter()
-        T_t, mask = solve(out["corr_a"], out["corr_b"], out["corr_scores"], out["corr_patch"], fb)
+        T_t, mask = solve(out, fb)
         timings[f"solver{tag}"] = time.perf_counter() - t0
         T = T_t.double().cpu().numpy()
         T = se3.make(se3.orthonormalize(T[:3, :3]), T[:3, 3])
@@ -215,9 +216,9 @@ class _LCRNetRegistration:
                  "fitness": extras["aligned_score"]}[self.score_kind]
         return {"T": T, "score": score, "inliers": inliers, "solver": solver, "extras": extras}
 
-    def _ransac(self, corr_a, corr_b, scores, corr_patch, target=None):
+    def _ransac(self, out: dict, target: common.ScanEntry | None = None):
         """RANSAC over the dense correspondences (`lcrnet_ransac`'s estimator, `lcrnet_lgr`'s fallback)."""
-        T, _, mask = solvers.ransac(corr_a, corr_b, threshold=self.ransac_threshold,
+        T, _, mask = solvers.ransac(out["corr_a"], out["corr_b"], threshold=self.ransac_threshold,
                                     iterations=self.ransac_iterations, seed=self.seed, return_inliers=True)
         return T, mask
 
@@ -308,13 +309,13 @@ class LCRNetLGR(_LCRNetRegistration):
                               f"refine_iters >= 0 (got {self.refine_iters}), min_patch_matches >= 3 "
                               f"(got {min_patch_matches})")
 
-    def solve(self, corr_a, corr_b, scores, corr_patch, target):
-        normals = None
-        if self.refine == "point_to_plane":
-            _, tree, level0_normals = self._geometry(target)
-            _, idx = tree.query(corr_b.detach().double().cpu().numpy())  # corr_b are level-0 points
-            normals = torch.as_tensor(level0_normals[idx], dtype=corr_b.dtype, device=corr_b.device)
-        T, _, mask = solvers.lgr(corr_a, corr_b, scores, corr_patch, inlier_threshold=self.inlier_threshold,
+    def solve(self, out, target):
+        corr_b, normals = out["corr_b"], None
+        if self.refine == "point_to_plane":  # the normal of each dense pair's target point
+            level0_normals = torch.as_tensor(self._geometry(target)[2], dtype=corr_b.dtype, device=corr_b.device)
+            normals = level0_normals[out["corr_index_b"]]
+        T, _, mask = solvers.lgr(out["corr_a"], corr_b, out["corr_scores"], out["corr_patch"],
+                                 inlier_threshold=self.inlier_threshold,
                                  refine_iters=self.refine_iters, min_patch_matches=self.min_patch_matches,
                                  return_inliers=True, patch_pairs=self.patch_pairs, normals_b=normals,
                                  point_weight=self.point_weight)
@@ -345,5 +346,5 @@ class LCRNetRANSAC(_LCRNetRegistration):
             raise ConfigError(f"lcrnet_ransac: threshold must be > 0 (got {self.ransac_threshold}) and iterations "
                               f">= 1 (got {self.ransac_iterations})")
 
-    def solve(self, corr_a, corr_b, scores, corr_patch, target):
-        return self._ransac(corr_a, corr_b, scores, corr_patch)
+    def solve(self, out, target):
+        return self._ransac(out)

@@ -115,8 +115,8 @@ def test_fitness_score_rates_the_alignment_not_the_matches(tiny_checkpoint, shif
 
 def _solving_to(transform: np.ndarray):
     """A `solve` that returns a fixed pose, standing in for a network estimate of known error."""
-    def solve(corr_a, corr_b, scores, corr_patch, target):
-        return torch.as_tensor(transform), torch.ones(len(corr_a), dtype=torch.bool)
+    def solve(out, target):
+        return torch.as_tensor(transform), torch.ones(len(out["corr_a"]), dtype=torch.bool)
     return solve
 
 
