@@ -6,9 +6,9 @@ Convention: a correspondence is (a_i, b_i) and every solver returns the 4x4 T wi
 
 from __future__ import annotations
 
-import math
-
 import torch
+
+from lcr_core import se3
 
 Tensor = torch.Tensor
 
@@ -127,18 +127,6 @@ def _skew(v: Tensor) -> Tensor:
                         torch.stack([-v[:, 1], v[:, 0], z], 1)], 1)
 
 
-def _exp_se3(xi: Tensor) -> Tensor:
-    """4x4 pose of a small twist (rotation vector, translation), Rodrigues' formula."""
-    w, t = xi[:3], xi[3:]
-    theta = float(torch.linalg.vector_norm(w))
-    K = _skew(w[None])[0]
-    a, b = (math.sin(theta) / theta, (1 - math.cos(theta)) / theta ** 2) if theta > 1e-9 else (1.0, 0.5)
-    T = torch.eye(4, dtype=xi.dtype, device=xi.device)
-    T[:3, :3] = torch.eye(3, dtype=xi.dtype, device=xi.device) + a * K + b * (K @ K)
-    T[:3, 3] = t
-    return T
-
-
 def refine_point_to_plane(corr_a: Tensor, corr_b: Tensor, normals_b: Tensor, scores: Tensor, T: Tensor,
                           threshold: float, iters: int = 5, point_weight: float = 0.1, kernel: float = 0.1) -> Tensor:
     """Gauss-Newton on the correspondences within `threshold` of each other under T: the squared
@@ -165,8 +153,8 @@ def refine_point_to_plane(corr_a: Tensor, corr_b: Tensor, normals_b: Tensor, sco
             Jp = torch.cat([-_skew(p), eye3.expand(len(p), 3, 3)], 2)  # (M, 3, 6)
             A = A + point_weight * torch.einsum("m,mki,mkj->ij", wm, Jp, Jp)
             g = g + point_weight * torch.einsum("m,mki,mk->i", wm, Jp, p - q)
-        xi = -torch.linalg.solve(A + 1e-9 * torch.eye(6, dtype=dtype, device=a.device), g)
-        T = _exp_se3(xi) @ T
+        xi = (-torch.linalg.solve(A + 1e-9 * torch.eye(6, dtype=dtype, device=a.device), g)).cpu().numpy()
+        T = torch.as_tensor(se3.make(se3.so3_exp(xi[:3]), xi[3:]), dtype=dtype, device=a.device) @ T
     return T.to(corr_a.dtype)
 
 
