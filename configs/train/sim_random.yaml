@@ -31,70 +31,7 @@ data:
   val_pairs: 16
   num_workers: 1
   train:
-    - {preset: rand-train-0, stride: 6}
-    - {preset: rand-train-1, stride: 6}
-    - {preset: rand-train-2, stride: 6}
-    - {preset: rand-train-3, stride: 6}
-    - {preset: rand-train-4, stride: 6}
-    - {preset: rand-train-5, stride: 6}
-    - {preset: rand-train-6, stride: 6}
-    - {preset: rand-train-7, stride: 6}
-    - {preset: rand-train-8, stride: 6}
-    - {preset: rand-train-9, stride: 6}
-    - {preset: rand-train-10, stride: 6}
-    - {preset: rand-train-11, stride: 6}
-    - {preset: rand-train-12, stride: 6}
-    - {preset: rand-train-13, stride: 6}
-    - {preset: rand-train-14, stride: 6}
-    - {preset: rand-train-15, stride: 6}
-    - {preset: rand-train-16, stride: 6}
-    - {preset: rand-train-17, stride: 6}
-    - {preset: rand-train-18, stride: 6}
-    - {preset: rand-train-19, stride: 6}
-    - {preset: rand-train-20, stride: 6}
-    - {preset: rand-train-21, stride: 6}
-    - {preset: rand-train-22, stride: 6}
-    - {preset: rand-train-23, stride: 6}
-    - {preset: rand-train-24, stride: 6}
-    - {preset: rand-train-25, stride: 6}
-    - {preset: rand-train-26, stride: 6}
-    - {preset: rand-train-27, stride: 6}
-    - {preset: rand-train-28, stride: 6}
-    - {preset: rand-train-29, stride: 6}
-    - {preset: rand-train-30, stride: 6}
-    - {preset: rand-train-31, stride: 6}
-    - {preset: rand-train-32, stride: 6}
-    - {preset: rand-train-33, stride: 6}
-    - {preset: rand-train-34, stride: 6}
-    - {preset: rand-train-35, stride: 6}
-    - {preset: rand-train-36, stride: 6}
-    - {preset: rand-train-37, stride: 6}
-    - {preset: rand-train-38, stride: 6}
-    - {preset: rand-train-39, stride: 6}
-    - {preset: rand-train-40, stride: 6}
-    - {preset: rand-train-41, stride: 6}
-    - {preset: rand-train-42, stride: 6}
-    - {preset: rand-train-43, stride: 6}
-    - {preset: rand-train-44, stride: 6}
-    - {preset: rand-train-45, stride: 6}
-    - {preset: rand-train-46, stride: 6}
-    - {preset: rand-train-47, stride: 6}
-    - {preset: rand-train-48, stride: 6}
-    - {preset: rand-train-49, stride: 6}
-    - {preset: rand-train-50, stride: 6}
-    - {preset: rand-train-51, stride: 6}
-    - {preset: rand-train-52, stride: 6}
-    - {preset: rand-train-53, stride: 6}
-    - {preset: rand-train-54, stride: 6}
-    - {preset: rand-train-55, stride: 6}
-    - {preset: rand-train-56, stride: 6}
-    - {preset: rand-train-57, stride: 6}
-    - {preset: rand-train-58, stride: 6}
-    - {preset: rand-train-59, stride: 6}
-    - {preset: rand-train-60, stride: 6}
-    - {preset: rand-train-61, stride: 6}
-    - {preset: rand-train-62, stride: 6}
-    - {preset: rand-train-63, stride: 6}
+    - {preset: rand-train-0..63, stride: 6}  # rand-train-0 ... rand-train-63
   # reported at every validation, never chosen on: one sequence per held-out factor (sensor; sensor
   # and world; sensor and revisit), the columns of `lcr sweep generalization`
   report:

@@ -5,6 +5,7 @@ A source entry of the config is one of
   {preset: sim-town-00, seed: 100, stride: 5}         a built-in simulated sequence
   {preset: sim-town-00, seed: 100, sensor: hdl32}      the same world and route seen by another LiDAR
   {kitti: /data/kitti, sequence: "00", stride: 2}      a folder in KITTI odometry layout
+  {preset: rand-train-0..63, stride: 6}                 one entry per preset rand-train-0 ... rand-train-63
 Only every `stride`-th frame is kept (for the simulator only those frames are rendered), cropped
 to `max_range` and voxelised at `store_voxel`, under `cache_dir`.
 """
@@ -15,6 +16,7 @@ import dataclasses
 import hashlib
 import io as _io
 import json
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,6 +80,29 @@ class SequenceData:
     def relative(self, i: int, j: int) -> np.ndarray:
         """Transform taking frame i's points into frame j's frame."""
         return se3.invert(self.poses[j]) @ self.poses[i]
+
+
+_PRESET_RANGE = re.compile(r"^(?P<stem>.*-)(?P<first>\d+)\.\.(?P<last>\d+)$")
+
+
+def expand_sources(entries, where: str = "data") -> list[dict]:
+    """The source entries with every preset range `<name>-<first>..<last>` (both ends included)
+    replaced by one entry per number, in order, each with the range entry's other keys."""
+    from omegaconf import DictConfig, OmegaConf
+
+    out = []
+    for k, raw in enumerate(entries or []):
+        entry = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else dict(raw)
+        match = _PRESET_RANGE.match(str(entry.get("preset", "")))
+        if match is None:
+            out.append(entry)
+            continue
+        first, last = int(match["first"]), int(match["last"])
+        if first > last:
+            raise ConfigError(f"{where}[{k}] {entry}: the preset range {entry['preset']!r} runs backwards "
+                              f"({first} > {last})")
+        out.extend({**entry, "preset": f"{match['stem']}{n}"} for n in range(first, last + 1))
+    return out
 
 
 def _entry(raw) -> dict:

@@ -104,6 +104,8 @@ def settings_from_config(cfg) -> tuple[TrainSettings, ModelConfig]:
     model_cfg = ModelConfig.from_dict(cfg.model)
     rest = OmegaConf.masked_copy(cfg, [k for k in cfg.keys() if k != "model"])
     settings = check_section(rest, TrainSettings, "train")
+    for key in ("train", "val", "report"):  # preset ranges (rand-train-0..63) become one entry each
+        setattr(settings.data, key, td.expand_sources(getattr(settings.data, key), f"train.data.{key}"))
     if settings.strategy not in STRATEGIES:
         raise ConfigError(f"train.strategy={settings.strategy!r}; choices: {', '.join(STRATEGIES)}")
     if settings.amp not in ("bf16", "fp16", "none"):

@@ -19,6 +19,12 @@ def test_train_refuses_a_held_out_entry(key):
         settings_from_config(cfg)
 
 
+def test_a_preset_range_is_checked_entry_by_entry():
+    cfg = config.compose("sim_random", ["data.train=[{preset: rand-heldout-3..4, stride: 6}]"], group="train")
+    with pytest.raises(ConfigError, match=r"train\.data\.train\[0\].*'rand-heldout-3' is a held-out sequence"):
+        settings_from_config(cfg)
+
+
 def test_held_out_sequences_may_be_reported_on_during_training():
     cfg = config.compose("sim_random", ["data.report=[{preset: rand-heldout-4, stride: 6}]"], group="train")
     settings, _ = settings_from_config(cfg)  # data.report never chooses best.pt (test_train.py)

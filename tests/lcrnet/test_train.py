@@ -314,4 +314,5 @@ def test_every_shipped_train_config_composes_into_valid_settings(name):
         assert settings.retrieval.whiten and settings.retrieval.whiten_yaw_copies == 1 and settings.retrieval.reset_head
         assert settings.epochs == 0 and model_cfg.clusters == 32 and settings.init is None
         assert len(settings.data.train) == 64 and len(settings.data.val) == 4
-        assert all(e["preset"].startswith("rand-train-") for e in settings.data.train)
+        assert [e["preset"] for e in settings.data.train] == [f"rand-train-{i}" for i in range(64)]
+        assert all(e["stride"] == 12 for e in settings.data.train)

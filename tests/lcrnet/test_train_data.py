@@ -100,3 +100,14 @@ def test_a_randomized_source_is_cached_by_its_spec_and_presets_keep_their_key(mo
     assert td.cache_root(entry, 6, settings)[0] != root
     _, preset_params = td.cache_root({"preset": "sim-demo", "stride": 5}, 5, settings)
     assert "spec" not in preset_params  # the presets' cache folders are named as before
+
+
+def test_a_preset_range_becomes_one_entry_per_number_in_order():
+    entries = [{"preset": "rand-train-2..4", "stride": 6}, {"preset": "sim-town-00", "seed": 100},
+               {"kitti": "/data/kitti", "sequence": "00"}]
+    out = td.expand_sources(entries)
+    assert [e.get("preset") for e in out] == ["rand-train-2", "rand-train-3", "rand-train-4", "sim-town-00", None]
+    assert all(e["stride"] == 6 for e in out[:3]) and out[3] == entries[1] and out[4] == entries[2]
+    assert td.expand_sources([{"preset": "rand-val-1..1"}]) == [{"preset": "rand-val-1"}]
+    with pytest.raises(ConfigError, match=r"train\.data\.val\[0\].*'rand-val-3\.\.1' runs backwards"):
+        td.expand_sources([{"preset": "rand-val-3..1"}], "train.data.val")
