@@ -88,11 +88,9 @@ _PRESET_RANGE = re.compile(r"^(?P<stem>.*-)(?P<first>\d+)\.\.(?P<last>\d+)$")
 def expand_sources(entries, where: str = "data") -> list[dict]:
     """The source entries with every preset range `<name>-<first>..<last>` (both ends included)
     replaced by one entry per number, in order, each with the range entry's other keys."""
-    from omegaconf import DictConfig, OmegaConf
-
     out = []
     for k, raw in enumerate(entries or []):
-        entry = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else dict(raw)
+        entry = _plain(raw)
         match = _PRESET_RANGE.match(str(entry.get("preset", "")))
         if match is None:
             out.append(entry)
@@ -105,10 +103,15 @@ def expand_sources(entries, where: str = "data") -> list[dict]:
     return out
 
 
-def _entry(raw) -> dict:
+def _plain(raw) -> dict:
+    """A source entry as a plain dict (a config node resolved)."""
     from omegaconf import DictConfig, OmegaConf
 
-    entry = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else dict(raw)
+    return OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else dict(raw)
+
+
+def _entry(raw) -> dict:
+    entry = _plain(raw)
     if ("preset" in entry) == ("kitti" in entry):
         raise ConfigError(f"data source {entry}: give either 'preset' (a simulated sequence) or 'kitti' (a folder)")
     allowed = {"preset", "seed", "stride", "kitti", "sequence", "azimuths", "sensor"}
